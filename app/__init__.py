@@ -1,0 +1,1 @@
+"""The ZeroPose HTTP service: thin FastAPI routers over services over the ``zeropose`` library."""

@@ -1,0 +1,1 @@
+"""Thin HTTP routers: parse, authorize, call a service, shape the response."""

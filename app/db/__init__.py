@@ -1,0 +1,1 @@
+"""Database: engine/session factory, ORM models, Alembic helpers."""

@@ -1,0 +1,98 @@
+"""Pure-ASGI middleware: request id, body size limit, access log and latency metrics."""
+
+from __future__ import annotations
+
+import logging
+import re
+import time
+import uuid
+
+from starlette.exceptions import HTTPException
+from starlette.types import ASGIApp, Message, Receive, Scope, Send
+
+from app.logging import set_request_id
+from app.metrics import Metrics
+from app.problems import problem_response
+
+access_log = logging.getLogger("app.access")
+_RID_RE = re.compile(r"^[A-Za-z0-9._:-]{1,128}$")
+
+
+class BodyTooLarge(HTTPException):
+    """Raised from ``receive`` when a streamed body passes the limit (an HTTPException, so
+    FastAPI's body parsing re-raises it and the problem handler answers 413)."""
+
+    def __init__(self, limit: int) -> None:
+        super().__init__(413, f"request body larger than {limit} bytes")
+
+
+class RequestContextMiddleware:
+    def __init__(self, app: ASGIApp, metrics_getter, max_body_bytes: int) -> None:
+        self.app = app
+        self._metrics = metrics_getter
+        self.max_body_bytes = max_body_bytes
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        headers = dict(scope.get("headers") or [])
+        rid = headers.get(b"x-request-id", b"").decode("latin-1")
+        if not _RID_RE.match(rid):
+            rid = uuid.uuid4().hex
+        scope["zeropose.request_id"] = rid
+        set_request_id(rid)
+        t0 = time.perf_counter()
+        status = {"code": 500}
+        limit = self.max_body_bytes
+
+        try:
+            content_length = int(headers.get(b"content-length", b"-1"))
+        except ValueError:
+            content_length = -1
+        if content_length > limit:
+            resp = problem_response(413, "content_too_large",
+                                    f"request body is {content_length} bytes; the limit is {limit} bytes")
+            await resp(scope, receive, send)
+            self._finish(scope, 413, t0)
+            return
+
+        received = 0
+
+        async def limited_receive() -> Message:
+            nonlocal received
+            msg = await receive()
+            if msg["type"] == "http.request":
+                received += len(msg.get("body", b""))
+                if received > limit:
+                    raise BodyTooLarge(limit)
+            return msg
+
+        async def send_with_id(msg: Message) -> None:
+            if msg["type"] == "http.response.start":
+                status["code"] = msg["status"]
+                hdrs = [(k, v) for k, v in msg.get("headers", []) if k.lower() != b"x-request-id"]
+                hdrs.append((b"x-request-id", rid.encode("latin-1")))
+                msg = {**msg, "headers": hdrs}
+            await send(msg)
+
+        try:
+            await self.app(scope, limited_receive, send_with_id)
+        except Exception:
+            status["code"] = 500
+            raise
+        finally:
+            self._finish(scope, status["code"], t0)
+
+    def _finish(self, scope: Scope, status: int, t0: float) -> None:
+        dt = time.perf_counter() - t0
+        route = scope.get("route")
+        route_path = getattr(route, "path", None) or "unmatched"
+        metrics: Metrics | None = self._metrics()
+        if metrics is not None:
+            metrics.http_latency.labels(scope.get("method", ""), route_path, str(status)).observe(dt)
+        if route_path not in ("/healthz", "/metrics"):
+            access_log.info(
+                "request", extra={"method": scope.get("method"), "path": scope.get("path"), "route": route_path,
+                                  "status": status, "duration_ms": round(dt * 1000, 2)},
+            )

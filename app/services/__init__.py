@@ -1,0 +1,1 @@
+"""Service layer: the service's behaviour, between thin routers and repositories / the library."""

@@ -1,0 +1,85 @@
+"""Proposal -> object association by cosine similarity to templates (ZeroPose Discovery).
+
+``O_id = argmax_n max_T cos(f_s^c, f_{t,n,T}^c)``: each proposal takes the object, template
+and score of its most similar template over all prompted objects.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class Association:
+    """Per-proposal association over M proposals and N objects.
+
+    object_index (M,) int64: best object n; template_index (M,) int64: best template of that
+    object (index into its template array); score (M,) float32: the cosine of that pair.
+    object_scores (M, N) float32: per object, the max cosine over its templates (lets a caller
+    fall back to the second-best object); object_template_index (M, N) int64: the argmax
+    template per object.
+    """
+
+    object_index: np.ndarray
+    template_index: np.ndarray
+    score: np.ndarray
+    object_scores: np.ndarray
+    object_template_index: np.ndarray
+
+    @property
+    def num_proposals(self) -> int:
+        return int(self.object_index.shape[0])
+
+    def ranked_objects(self, proposal: int) -> np.ndarray:
+        """Object indices for one proposal, best first (N,) int64 (ties: lower index first)."""
+        return np.argsort(-self.object_scores[proposal], kind="stable").astype(np.int64)
+
+
+def _l2_normalise(x: np.ndarray) -> np.ndarray:
+    norm = np.linalg.norm(x, axis=1, keepdims=True)
+    return x / np.maximum(norm, 1e-12)
+
+
+def associate(proposal_emb: np.ndarray, template_embs: Sequence[np.ndarray]) -> Association:
+    """Associate each proposal with its best object and template by cosine similarity.
+
+    proposal_emb (M, C) float32 image-level embeddings of the proposals; template_embs, one
+    (R_n, C) float32 array per prompted object (R_n >= 1 templates). Embeddings are
+    L2-normalised here again (zero vectors get cosine 0), so scaling any row changes nothing.
+    Ties go to the lower object / template index.
+    """
+    q = np.asarray(proposal_emb)
+    if q.ndim != 2:
+        raise ValueError(f"proposal_emb must have shape (M, C), got {tuple(q.shape)}")
+    if len(template_embs) == 0:
+        raise ValueError("template_embs must hold at least one object, got 0")
+    if not np.all(np.isfinite(q)):
+        raise ValueError("proposal_emb contains NaN or inf values")
+    c = q.shape[1]
+    q = _l2_normalise(q.astype(np.float32))
+    m, n = q.shape[0], len(template_embs)
+    obj_scores = np.empty((m, n), dtype=np.float32)
+    obj_tmpl = np.empty((m, n), dtype=np.int64)
+    for j, t in enumerate(template_embs):
+        t = np.asarray(t)
+        if t.ndim != 2 or t.shape[1] != c or t.shape[0] == 0:
+            raise ValueError(f"template_embs[{j}] must have shape (R, {c}) with R >= 1, got {tuple(t.shape)}")
+        if not np.all(np.isfinite(t)):
+            raise ValueError(f"template_embs[{j}] contains NaN or inf values")
+        sim = q @ _l2_normalise(t.astype(np.float32)).T  # (M, R_j)
+        if m:
+            best = np.argmax(sim, axis=1)
+            obj_tmpl[:, j] = best
+            obj_scores[:, j] = sim[np.arange(m), best]
+    obj_idx = np.argmax(obj_scores, axis=1).astype(np.int64) if m else np.zeros(0, dtype=np.int64)
+    rows = np.arange(m)
+    return Association(
+        object_index=obj_idx,
+        template_index=obj_tmpl[rows, obj_idx],
+        score=obj_scores[rows, obj_idx].astype(np.float32),
+        object_scores=obj_scores,
+        object_template_index=obj_tmpl,
+    )

@@ -1,0 +1,104 @@
+"""3D gate (beyond the paper): a proposal whose lifted points cannot fit the object is not it.
+
+The observed points of an object are a subset of its surface, so (up to noise and stray
+pixels) their largest pairwise distance is at most the model's diameter. A proposal much
+*larger* than the object (two objects merged, a piece of table) fails; a much *smaller* one
+passes, since it can be an occluded instance.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from zeropose.geometry.checks import check_shape
+
+_MAX_POINTS = 4096
+
+
+def _max_pairwise_distance(points: np.ndarray) -> float:
+    """Largest distance between two of points (N, 3) float64 (exact, via the convex hull)."""
+    if len(points) < 2:
+        return 0.0
+    from scipy.spatial import ConvexHull
+    from scipy.spatial.distance import pdist
+
+    cand = points
+    if len(points) > 64:
+        try:
+            cand = points[ConvexHull(points).vertices]
+        except Exception:  # degenerate (planar / collinear) sets: QJ joggles them
+            try:
+                cand = points[ConvexHull(points, qhull_options="QJ").vertices]
+            except Exception:
+                cand = points
+    if len(cand) > _MAX_POINTS:
+        cand = cand[np.linspace(0, len(cand) - 1, _MAX_POINTS).astype(np.int64)]
+    return float(pdist(cand).max())
+
+
+def trim_outliers(
+    points_cam_mm: np.ndarray,
+    quantile: float = 0.95,
+    outlier_factor: float = 3.0,
+    max_outlier_fraction: float = 0.15,
+) -> np.ndarray:
+    """Robust core of a point set: (N, 3) float -> (K, 3) float64, K <= N.
+
+    Two steps around the coordinate-wise median c (robust while stray points are < 50%):
+    drop far strays (flying pixels, background bleeding into a mask): points farther from c
+    than ``outlier_factor`` times the median distance, but never more than
+    ``max_outlier_fraction`` of the points (a bigger far cluster is a second object, not
+    strays); then keep the ``quantile`` closest of the rest (sensor noise at the rim).
+    """
+    pts = check_shape("points_cam_mm", points_cam_mm, (None, 3)).astype(np.float64)
+    if not 0.0 < quantile <= 1.0:
+        raise ValueError(f"quantile must be in (0, 1], got {quantile}")
+    if outlier_factor <= 0:
+        raise ValueError(f"outlier_factor must be > 0, got {outlier_factor}")
+    if not 0.0 <= max_outlier_fraction < 1.0:
+        raise ValueError(f"max_outlier_fraction must be in [0, 1), got {max_outlier_fraction}")
+    pts = pts[np.all(np.isfinite(pts), axis=1)]
+    if len(pts) < 3:
+        return pts
+    c = np.median(pts, axis=0)
+    d = np.linalg.norm(pts - c, axis=1)
+    far = max(outlier_factor * float(np.median(d)), float(np.quantile(d, 1.0 - max_outlier_fraction)))
+    pts = pts[d <= far]
+    c = np.median(pts, axis=0)
+    d = np.linalg.norm(pts - c, axis=1)
+    return pts[d <= np.quantile(d, quantile)]
+
+
+def robust_extent_mm(
+    points_cam_mm: np.ndarray,
+    quantile: float = 0.95,
+    outlier_factor: float = 3.0,
+    max_outlier_fraction: float = 0.15,
+) -> float:
+    """Largest pairwise distance (mm) of the robust core (see ``trim_outliers``) of points (N, 3)."""
+    return _max_pairwise_distance(trim_outliers(points_cam_mm, quantile, outlier_factor, max_outlier_fraction))
+
+
+def fits_in_diameter(
+    points_cam_mm: np.ndarray,
+    diameter_mm: float,
+    tolerance: float = 0.2,
+    quantile: float = 0.95,
+    outlier_factor: float = 3.0,
+    max_outlier_fraction: float = 0.15,
+) -> bool:
+    """Whether a proposal's lifted points (N, 3) float mm can belong to an object of this diameter.
+
+    True when the robust extent (see ``trim_outliers``) is at most ``diameter_mm * (1 +
+    tolerance)``. Small extents always pass (occlusion); fewer than 3 finite points pass
+    (nothing to judge).
+    """
+    if not np.isfinite(diameter_mm) or diameter_mm <= 0:
+        raise ValueError(f"diameter_mm must be finite and > 0, got {diameter_mm}")
+    if tolerance < 0:
+        raise ValueError(f"tolerance must be >= 0, got {tolerance}")
+    pts = check_shape("points_cam_mm", points_cam_mm, (None, 3))
+    if int(np.all(np.isfinite(pts), axis=1).sum()) < 3:
+        return True
+    extent = robust_extent_mm(pts, quantile, outlier_factor, max_outlier_fraction)
+    return extent <= diameter_mm * (1.0 + tolerance)

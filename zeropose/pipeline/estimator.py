@@ -1,0 +1,280 @@
+"""The Estimator: holds the configured backends warm and runs DOR on frames."""
+
+from __future__ import annotations
+
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+
+from zeropose.discovery.association import associate
+from zeropose.discovery.base import Proposal
+from zeropose.discovery.gate import fits_in_diameter
+from zeropose.discovery.nms import mask_nms
+from zeropose.geometry.camera import backproject
+from zeropose.geometry.transforms import apply_transform
+from zeropose.orientation.patch_matching import patch_scores, top_k
+from zeropose.orientation.scoring import revise_score, visibility_estimate
+from zeropose.pipeline.config import PipelineConfig
+from zeropose.pipeline.fit import depth_fit
+from zeropose.pipeline.frame import Frame
+from zeropose.pipeline.results import FrameResult, Instance, PoseEstimate, StageTimings
+from zeropose.registration.embedding import compute_geometric_embedding
+from zeropose.registration.errors import RegistrationError
+from zeropose.registration.register import register
+from zeropose.render.crop import crop_square
+
+
+class BackendMismatchError(ValueError):
+    """Templates were made by another visual backend (or version) than the estimator's."""
+
+
+@dataclass(frozen=True)
+class _Candidate:
+    """A proposal that survived discovery (internal)."""
+
+    mask: np.ndarray
+    object_pos: int  # index into the prompted template sets
+    score: float
+    best_template: int
+    proposal_index: int
+
+
+def _subsample(points: np.ndarray, cap: int, seed: int) -> np.ndarray:
+    if len(points) <= cap:
+        return points
+    idx = np.random.default_rng(seed).choice(len(points), cap, replace=False)
+    return points[np.sort(idx)]
+
+
+class Estimator:
+    """Discovery -> Orientation -> Registration with warm backends.
+
+    ``estimate`` is thread-safe when the backends' ``propose`` / ``embed`` are (the built-in
+    ones are: they keep no per-call state); the estimator itself only caches whole-model
+    embeddings for the no-viewpoint-filtering ablation, under a lock.
+    """
+
+    def __init__(self, config: PipelineConfig | None = None, *, visual: Any = None, proposals: Any = None) -> None:
+        self.config = config or PipelineConfig()
+        if visual is None:
+            from zeropose.visual import create_visual_backend
+
+            visual = create_visual_backend(self.config.visual_backend)
+        if proposals is None:
+            from zeropose.discovery import create_proposal_backend
+
+            proposals = create_proposal_backend(self.config.proposal_backend)
+        self.visual_backend = visual
+        self.proposal_backend = proposals
+        self._full_cache: dict[tuple, Any] = {}
+        self._lock = threading.Lock()
+
+    @property
+    def backends(self) -> dict:
+        return {
+            "visual": f"{self.visual_backend.name}@{self.visual_backend.version}",
+            "proposals": f"{self.proposal_backend.name}@{self.proposal_backend.version}",
+        }
+
+    def check_templates(self, template_sets: Sequence[Any]) -> None:
+        """Refuse templates made by another visual backend or version."""
+        v = self.visual_backend
+        bad = [ts.object_id for ts in template_sets if (ts.visual_backend, ts.visual_version) != (v.name, v.version)]
+        if bad:
+            made = {(ts.visual_backend, ts.visual_version) for ts in template_sets if ts.object_id in bad}
+            raise BackendMismatchError(
+                f"objects {bad} were onboarded with visual backend {sorted(made)} but this estimator uses "
+                f"{v.name}@{v.version}; re-onboard them with {v.name!r} or configure the backend they were made with"
+            )
+
+    # -- stages ----------------------------------------------------------------------------
+    def _embed_masks(self, rgb: np.ndarray, masks: Sequence[np.ndarray]):
+        S = self.visual_backend.crop_size
+        crops = np.zeros((len(masks), S, S, 3), np.uint8)
+        cmask = np.zeros((len(masks), S, S), bool)
+        for i, m in enumerate(masks):
+            c = crop_square(rgb, m, S)
+            crops[i], cmask[i] = c.rgb, c.mask
+        return self.visual_backend.embed(crops, cmask)
+
+    def _discover(self, frame: Frame, sets: Sequence[Any], cfg: PipelineConfig, timing: dict):
+        t0 = time.perf_counter()
+        proposals: list[Proposal] = self.proposal_backend.propose(frame.rgb, frame.depth_mm, frame.K)
+        proposals = proposals[: cfg.max_proposals]
+        timing["proposals"] = time.perf_counter() - t0
+        if not proposals:
+            timing["embedding"] = 0.0
+            return [], None, 0
+        t1 = time.perf_counter()
+        emb = self._embed_masks(frame.rgb, [p.mask for p in proposals])
+        timing["embedding"] = time.perf_counter() - t1
+        assoc = associate(emb.image, [ts.image_emb for ts in sets])
+        cands: list[_Candidate] = []
+        for i, p in enumerate(proposals):
+            pts = None
+            for n in assoc.ranked_objects(i):
+                score = float(assoc.object_scores[i, n])
+                if score < cfg.score_threshold:
+                    break
+                if cfg.gate_3d:
+                    if pts is None:
+                        pts = _subsample(backproject(frame.depth_mm, frame.K, p.mask), 2000, cfg.seed)
+                    if not fits_in_diameter(pts, sets[n].diameter, cfg.gate_tolerance):
+                        continue
+                cands.append(_Candidate(p.mask, int(n), score, int(assoc.object_template_index[i, n]), i))
+                break
+        if not cands:
+            return [], emb, len(proposals)
+        keep = mask_nms(np.stack([c.mask for c in cands]), np.array([c.score for c in cands]), cfg.nms_iou)
+        return [cands[k] for k in keep], emb, len(proposals)
+
+    def _full_model_embedding(self, ts: Any, cfg: PipelineConfig):
+        key = (ts.object_id, id(ts), cfg.registration)
+        with self._lock:
+            hit = self._full_cache.get(key)
+        if hit is None:
+            hit = compute_geometric_embedding(ts.model_points, ts.radius, cfg.registration)
+            with self._lock:
+                if len(self._full_cache) > 64:
+                    self._full_cache.clear()
+                self._full_cache[key] = hit
+        return hit
+
+    # -- public ----------------------------------------------------------------------------
+    def estimate(
+        self,
+        frame: Frame,
+        template_sets: Sequence[Any],
+        config_overrides: dict | None = None,
+        *,
+        masks: Sequence[tuple[str, np.ndarray]] | None = None,
+    ) -> FrameResult:
+        """Find every instance of the prompted objects in ``frame`` and estimate its pose.
+
+        ``template_sets``: the onboarded objects (those in ``frame.object_ids`` are used when
+        it is set). ``config_overrides``: per-call changes of :class:`PipelineConfig` fields.
+        ``masks``: (object_id, mask (H, W) bool) pairs to use instead of discovery (e.g.
+        ground-truth or external detector masks); each is then scored by orientation only.
+        """
+        cfg = self.config.with_overrides(**config_overrides) if config_overrides else self.config
+        t_start = time.perf_counter()
+        sets = list(template_sets)
+        if frame.object_ids is not None:
+            by_id = {ts.object_id: ts for ts in sets}
+            missing = [o for o in frame.object_ids if o not in by_id]
+            if missing:
+                raise ValueError(f"object_ids {missing} have no templates")
+            sets = [by_id[o] for o in frame.object_ids]
+        if not sets:
+            raise ValueError("no objects to look for: template_sets is empty")
+        self.check_templates(sets)
+        H, W = frame.depth_mm.shape
+        timing: dict[str, float] = {}
+
+        # Discovery
+        t0 = time.perf_counter()
+        if masks is None:
+            cands, _, n_props = self._discover(frame, sets, cfg, timing)
+        else:
+            pos = {ts.object_id: i for i, ts in enumerate(sets)}
+            cands = []
+            for j, (oid, m) in enumerate(masks):
+                m = np.asarray(m, bool)
+                if m.shape != (H, W):
+                    raise ValueError(f"mask {j} must have shape {(H, W)}, got {m.shape}")
+                if oid not in pos:
+                    raise ValueError(f"mask {j} names object {oid!r}, which is not prompted")
+                if m.sum() >= 16:
+                    cands.append(_Candidate(m, pos[oid], 1.0, 0, j))
+            n_props = len(masks)
+        t_disc = time.perf_counter() - t0
+
+        # Orientation
+        t1 = time.perf_counter()
+        oriented = []
+        if cands:
+            emb = self._embed_masks(frame.rgb, [c.mask for c in cands])
+            for ci, c in enumerate(cands):
+                ts = sets[c.object_pos]
+                sp = patch_scores(emb.patches[ci], emb.patch_valid[ci], ts.patch_emb, ts.patch_valid)
+                k_idx = top_k(sp, cfg.top_k)
+                best = int(k_idx[0])
+                disc_score = c.score if masks is None else float(np.dot(emb.image[ci], ts.image_emb[best]))
+                obs = frame.depth_mm[c.mask]
+                obs = obs[obs > 0]
+                vis = 0.0
+                if len(obs):
+                    vis = visibility_estimate(
+                        float(c.mask.sum()), float(np.median(obs)), float(frame.intrinsics.fx),
+                        float(ts.mask_area[best]), float(np.linalg.norm(ts.cam_from_model[best][:3, 3])),
+                        float(ts.K[0, 0]), ts.radius,
+                    )
+                score = revise_score(disc_score, float(sp[best]), vis, cfg.weights)
+                oriented.append((c, k_idx, float(sp[best]), vis, score, disc_score))
+        oriented.sort(key=lambda o: -o[4])
+        oriented = [o for o in oriented if o[4] >= cfg.min_score][: cfg.max_instances]
+        t_orient = time.perf_counter() - t1
+
+        # Registration
+        t2 = time.perf_counter()
+        instances = []
+        for c, k_idx, sp_best, vis, score, disc_score in oriented:
+            ts = sets[c.object_pos]
+            pose = self._register(frame, c, ts, k_idx, cfg)
+            if pose is not None and pose.depth_fit < cfg.min_depth_fit:
+                continue
+            ys, xs = np.nonzero(c.mask)
+            bbox = (int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1))
+            instances.append(
+                Instance(ts.object_id, score, c.mask, bbox, pose, discovery_score=disc_score, patch_score=sp_best, visibility=vis)
+            )
+        t_reg = time.perf_counter() - t2
+        total = time.perf_counter() - t_start
+        timings = StageTimings(
+            discovery=t_disc, orientation=t_orient, registration=t_reg, total=total,
+            proposals=timing.get("proposals", 0.0), embedding=timing.get("embedding", 0.0),
+        )
+        return FrameResult(tuple(instances), timings, self.backends, n_props)
+
+    def _register(self, frame: Frame, c: _Candidate, ts: Any, k_idx: np.ndarray, cfg: PipelineConfig) -> PoseEstimate | None:
+        pts = backproject(frame.depth_mm, frame.K, c.mask)
+        pts = _subsample(pts, cfg.max_scene_points, cfg.seed)
+        if cfg.viewpoint_filtering:
+            cand_idx = [int(k) for k in k_idx]
+            candidates = [ts.geometric[k] for k in cand_idx]
+        else:
+            cand_idx = [int(k_idx[0])]
+            candidates = [self._full_model_embedding(ts, cfg)]
+        priors = None
+        if cfg.orientation_prior and len(pts):
+            centroid = np.median(pts, axis=0).astype(np.float64)
+            priors = []
+            for k, emb in zip(cand_idx, candidates):
+                R = ts.cam_from_model[k][:3, :3]
+                model_centroid = np.asarray(emb.fine_points, np.float64).mean(axis=0) / emb.scale
+                T = np.eye(4)
+                T[:3, :3] = R
+                T[:3, 3] = centroid - R @ model_centroid
+                priors.append(T)
+        try:
+            res = register(pts, candidates, ts.radius, cfg.registration, initial_cam_from_model=priors)
+        except RegistrationError:
+            return None
+        tol = max(cfg.depth_fit_tol_mm, cfg.depth_fit_tol_frac * ts.diameter)
+        fit = depth_fit(res.cam_from_model, ts.model_points, frame.depth_mm, frame.K, tol)
+        return PoseEstimate(
+            cam_from_model=res.cam_from_model,
+            depth_fit=fit,
+            chamfer_mm=float(res.chamfer_mm),
+            depth_fit_tol_mm=float(tol),
+            template_index=cand_idx[res.best_index] if cfg.viewpoint_filtering else int(k_idx[0]),
+            viewpoint_candidates=tuple(int(k) for k in k_idx),
+        )
+
+
+def model_points_in_camera(pose: PoseEstimate, ts: Any) -> np.ndarray:
+    """The object's surface samples (N, 3) mm posed in the camera frame (for overlays and checks)."""
+    return apply_transform(pose.cam_from_model, ts.model_points.astype(np.float64))

@@ -1,0 +1,75 @@
+"""Fit measures of a pose against the observed depth."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from zeropose.geometry.camera import project
+from zeropose.geometry.checks import check_shape
+from zeropose.geometry.transforms import apply_transform
+
+
+def visible_points(points_cam: np.ndarray, K: np.ndarray, size: tuple[int, int], tol_mm: float) -> tuple[np.ndarray, np.ndarray]:
+    """Which camera-frame model points (N, 3) mm are visible (not self-occluded), by a point z-buffer.
+
+    The buffer is coarsened until each cell holds several points, so sparse surface samples
+    do not leak through the front surface. Returns (visible (N,) bool, pixels (N, 2) int64).
+    """
+    pts = check_shape("points_cam", points_cam, (None, 3))
+    W, H = size
+    front = pts[:, 2] > 1e-3
+    uv = np.full((len(pts), 2), -1, dtype=np.int64)
+    if not front.any():
+        return np.zeros(len(pts), bool), uv
+    uvf = project(pts[front], K)
+    uvi = np.round(uvf).astype(np.int64)
+    inside = (uvi[:, 0] >= 0) & (uvi[:, 0] < W) & (uvi[:, 1] >= 0) & (uvi[:, 1] < H)
+    idx_front = np.nonzero(front)[0]
+    uv[idx_front] = uvi
+    vis = np.zeros(len(pts), bool)
+    if not inside.any():
+        return vis, uv
+    sel = idx_front[inside]
+    p_uv = uvi[inside]
+    z = pts[sel, 2]
+    span = np.ptp(p_uv, axis=0) + 1
+    area = float(span[0] * span[1])
+    cell = max(1, int(np.ceil(np.sqrt(4.0 * area / max(len(sel), 1)))))
+    cu, cv = p_uv[:, 0] // cell, p_uv[:, 1] // cell
+    ncols = W // cell + 1
+    key = cv * ncols + cu
+    zbuf = np.full((H // cell + 1) * ncols, np.inf)
+    np.minimum.at(zbuf, key, z)
+    vis[sel] = z <= zbuf[key] + tol_mm
+    return vis, uv
+
+
+def depth_fit(
+    cam_from_model: np.ndarray,
+    model_points: np.ndarray,
+    depth_mm: np.ndarray,
+    K: np.ndarray,
+    tol_mm: float,
+) -> float:
+    """Fraction (0..1) of the model's visible points at the pose whose observed depth agrees.
+
+    cam_from_model (4, 4); model_points (N, 3) float32 mm; depth_mm (H, W) float32 (0 =
+    missing); points with missing observed depth, or hidden behind something closer than
+    the model (occlusion), are left out of the fraction. 0 when nothing can be judged.
+    """
+    check_shape("cam_from_model", cam_from_model, (4, 4))
+    depth = check_shape("depth_mm", depth_mm, (None, None))
+    H, W = depth.shape
+    pts = apply_transform(cam_from_model, np.asarray(model_points, dtype=np.float64))
+    vis, uv = visible_points(pts, K, (W, H), tol_mm)
+    if not vis.any():
+        return 0.0
+    z_model = pts[vis, 2]
+    z_obs = depth[uv[vis, 1], uv[vis, 0]]
+    known = z_obs > 0
+    occluded = z_obs < z_model - tol_mm
+    judged = known & ~occluded
+    if judged.sum() == 0:
+        return 0.0
+    agree = np.abs(z_obs - z_model) <= tol_mm
+    return float((agree & judged).sum() / judged.sum())

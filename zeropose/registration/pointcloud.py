@@ -1,0 +1,90 @@
+"""Deterministic point-cloud primitives: voxel grid averaging, capped subsampling, normals."""
+
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from zeropose.geometry.checks import check_shape
+
+
+def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
+    """Average the points (N, 3) float of each occupied voxel of side ``voxel``.
+
+    Returns (M, 3) float64, one point per voxel, in lexicographic voxel order (deterministic).
+    """
+    pts = check_shape("points", points, (None, 3)).astype(np.float64)
+    if not voxel > 0:
+        raise ValueError(f"voxel must be > 0, got {voxel}")
+    if len(pts) == 0:
+        return np.zeros((0, 3))
+    keys = np.floor(pts / voxel).astype(np.int64)
+    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.reshape(-1)
+    out = np.zeros((len(counts), 3))
+    for d in range(3):
+        out[:, d] = np.bincount(inverse, weights=pts[:, d], minlength=len(counts))
+    return out / counts[:, None]
+
+
+def subsample_indices(n: int, max_points: int, seed: int) -> np.ndarray:
+    """Sorted indices (min(n, max_points),) int64 of a seeded uniform subsample of ``range(n)``."""
+    if n <= max_points:
+        return np.arange(n)
+    rng = np.random.default_rng(seed)
+    return np.sort(rng.choice(n, size=max_points, replace=False))
+
+
+def estimate_normals(points: np.ndarray, radius: float, max_nn: int) -> np.ndarray:
+    """Unit normals (N, 3) float64 by PCA of up to ``max_nn`` neighbours within ``radius``.
+
+    ``points`` (N, 3) float. Points with fewer than 3 neighbours get the normal of the whole
+    cloud's best-fit plane. The sign is arbitrary; see :func:`orient_normals_towards`.
+    """
+    pts = check_shape("points", points, (None, 3)).astype(np.float64)
+    n = len(pts)
+    if n == 0:
+        return np.zeros((0, 3))
+    k = int(min(max_nn, n))
+    tree = cKDTree(pts)
+    dist, idx = tree.query(pts, k=k, distance_upper_bound=radius)
+    dist = dist.reshape(n, k)
+    idx = idx.reshape(n, k)
+    valid = np.isfinite(dist)
+    idx = np.where(valid, idx, 0)
+    w = valid.astype(np.float64)
+    cnt = w.sum(axis=1)
+    nb = pts[idx]  # (N, k, 3)
+    mean = (nb * w[..., None]).sum(axis=1) / cnt[:, None]
+    d = (nb - mean[:, None, :]) * w[..., None]
+    cov = np.einsum("nki,nkj->nij", d, d)
+    _, vecs = np.linalg.eigh(cov)
+    normals = vecs[:, :, 0]
+    few = cnt < 3
+    if np.any(few):
+        c = pts - pts.mean(axis=0)
+        _, gv = np.linalg.eigh(c.T @ c)
+        normals[few] = gv[:, 0]
+    return normals / np.linalg.norm(normals, axis=1, keepdims=True)
+
+
+def orient_normals_towards(points: np.ndarray, normals: np.ndarray, viewpoint: np.ndarray) -> np.ndarray:
+    """Flip normals (N, 3) so that each faces ``viewpoint`` (3,): ``n . (viewpoint - p) >= 0``."""
+    pts = check_shape("points", points, (None, 3))
+    nrm = check_shape("normals", normals, (len(pts), 3)).astype(np.float64)
+    vp = np.asarray(viewpoint, dtype=np.float64).reshape(-1)
+    check_shape("viewpoint", vp, (3,))
+    flip = np.einsum("ij,ij->i", nrm, vp - pts) < 0
+    out = nrm.copy()
+    out[flip] *= -1.0
+    return out
+
+
+def orient_normals_outward(points: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """Flip normals (N, 3) to point away from the centroid of ``points`` (N, 3) (heuristic)."""
+    pts = check_shape("points", points, (None, 3)).astype(np.float64)
+    nrm = check_shape("normals", normals, (len(pts), 3)).astype(np.float64)
+    flip = np.einsum("ij,ij->i", nrm, pts - pts.mean(axis=0)) < 0
+    out = nrm.copy()
+    out[flip] *= -1.0
+    return out

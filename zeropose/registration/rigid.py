@@ -1,0 +1,64 @@
+"""Weighted least-squares rigid transforms (Kabsch / Umeyama without scale)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from zeropose.geometry.checks import check_shape
+
+
+def _proper_rotations(H: np.ndarray) -> np.ndarray:
+    """Rotations R (B, 3, 3), det +1, best mapping src to dst given ``H = sum src_i dst_i^T`` (B, 3, 3)."""
+    U, _, Vt = np.linalg.svd(H)
+    d = np.sign(np.linalg.det(np.einsum("bij,bjk->bik", U, Vt)))
+    d = np.where(d == 0, 1.0, d)
+    D = np.ones((len(H), 3))
+    D[:, 2] = d
+    return np.einsum("bji,bj,bkj->bik", Vt, D, U)
+
+
+def estimate_rigid_weighted(src: np.ndarray, dst: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
+    """``dst_from_src`` (4, 4) float64 minimising ``sum w_i ||R src_i + t - dst_i||^2``.
+
+    ``src``, ``dst`` (N, 3) float, N >= 3 (fewer, or all-zero weights, raise ``ValueError``);
+    ``weights`` (N,) float >= 0 or None for uniform. R is a proper rotation (det +1).
+    """
+    src = check_shape("src", src, (None, 3)).astype(np.float64)
+    dst = check_shape("dst", dst, (len(src), 3)).astype(np.float64)
+    if len(src) < 3:
+        raise ValueError(f"need at least 3 point pairs, got src shape {src.shape}")
+    if weights is None:
+        w = np.ones(len(src))
+    else:
+        w = check_shape("weights", weights, (len(src),)).astype(np.float64)
+        if np.any(w < 0) or not np.all(np.isfinite(w)):
+            raise ValueError("weights must be finite and >= 0")
+    wsum = w.sum()
+    if wsum <= 0:
+        raise ValueError("weights sum to zero")
+    w = w / wsum
+    cs = w @ src
+    cd = w @ dst
+    H = (src - cs).T @ ((dst - cd) * w[:, None])
+    R = _proper_rotations(H[None])[0]
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = cd - R @ cs
+    return T
+
+
+def estimate_rigid_batch(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Unweighted rigid fits of B small point sets: ``src``, ``dst`` (B, n, 3) float.
+
+    Returns rotations (B, 3, 3) and translations (B, 3) float64 with ``dst ~ src @ R.T + t``.
+    """
+    src = np.asarray(src, dtype=np.float64)
+    dst = np.asarray(dst, dtype=np.float64)
+    if src.ndim != 3 or src.shape[2] != 3 or dst.shape != src.shape:
+        raise ValueError(f"src and dst must both be (B, n, 3), got {src.shape} and {dst.shape}")
+    cs = src.mean(axis=1)
+    cd = dst.mean(axis=1)
+    H = np.einsum("bni,bnj->bij", src - cs[:, None], dst - cd[:, None])  # sum s d^T
+    R = _proper_rotations(H)
+    t = cd - np.einsum("bij,bj->bi", R, cs)
+    return R, t

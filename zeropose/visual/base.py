@@ -1,0 +1,58 @@
+"""The visual backend interface.
+
+A visual backend embeds square object crops (made by :func:`zeropose.render.crop.crop_square`,
+the same function for templates and scene proposals) into
+
+* an image-level embedding ``image`` (B, C) float32, L2-normalised, and
+* patch-level embeddings ``patches`` (B, P, C) float32, each L2-normalised, on a fixed grid
+  of P patches (row-major), with ``patch_valid`` (B, P) bool saying which patches lie on
+  the object mask (only those take part in patch matching).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from zeropose.registry import Registry
+
+
+@dataclass(frozen=True)
+class VisualEmbeddings:
+    """Embeddings of a batch of B crops (see module doc for shapes)."""
+
+    image: np.ndarray  # (B, C) float32
+    patches: np.ndarray  # (B, P, C) float32
+    patch_valid: np.ndarray  # (B, P) bool
+
+    def __post_init__(self) -> None:
+        B, C = self.image.shape
+        if self.patches.ndim != 3 or self.patches.shape[0] != B or self.patches.shape[2] != C:
+            raise ValueError(f"patches must be (B={B}, P, C={C}), got {self.patches.shape}")
+        if self.patch_valid.shape != self.patches.shape[:2]:
+            raise ValueError(f"patch_valid must be {self.patches.shape[:2]}, got {self.patch_valid.shape}")
+
+
+@runtime_checkable
+class VisualBackend(Protocol):
+    """Embeds crops. Implementations are deterministic and thread-safe for ``embed``."""
+
+    name: str
+    version: str
+    crop_size: int  # side of the square input crops, px (224)
+
+    def embed(self, crops: np.ndarray, masks: np.ndarray) -> VisualEmbeddings:
+        """crops (B, S, S, 3) uint8 RGB, masks (B, S, S) bool -> embeddings of the B crops."""
+        ...
+
+
+VISUAL_BACKENDS: Registry[VisualBackend] = Registry("visual")
+
+
+def create_visual_backend(name: str, **kwargs) -> VisualBackend:
+    """Build a registered visual backend by name (importing the built-in ones first)."""
+    import zeropose.visual.builtin  # noqa: F401  (registers the built-in backends)
+
+    return VISUAL_BACKENDS.create(name, **kwargs)

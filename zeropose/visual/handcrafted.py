@@ -1,0 +1,222 @@
+"""The weight-free default visual backend: handcrafted colour + shape descriptors.
+
+``HandcraftedBackend`` ("handcrafted", version "1") embeds 224 x 224 crops like DINOv2
+ViT-S/14 would be used: a 16 x 16 grid of 14 px patches (P = 256, row-major) with one
+patch vector each, plus one image-level vector; every vector has C = 128 float32 values
+and unit L2 norm. No weights, no GPU; numpy + OpenCV on the CPU.
+
+* Patch vectors (see :mod:`zeropose.visual.handcrafted_patch`): intensity gradient
+  orientation histograms of the patch and its neighbourhoods, silhouette-normal
+  histograms around it, hue / brightness histograms, and the patch's position relative
+  to the mask centroid. Not rotation invariant, so patch matching tells viewpoints apart.
+* Image vectors (see :mod:`zeropose.visual.handcrafted_image`): masked colour histogram,
+  coarse silhouette layout, outline orientation, texture statistics and shape scalars.
+* Illumination: brightness is divided out per crop (hue, saturation, relative value,
+  relative gradients) and a clipped grey-world white balance reduces colour casts.
+
+Cosines are mostly positive (the blocks are non-negative histograms, except the position
+code): identical crops score 1, the same object under other lighting typically scores
+0.85-0.95 image-level, different objects well below. ``embed`` has no mutable state and
+is deterministic, so it is safe to call from several threads.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields
+
+import numpy as np
+
+from zeropose.visual.base import VisualEmbeddings
+from zeropose.visual.handcrafted_cells import cell_histograms
+from zeropose.visual.handcrafted_image import IMAGE_BLOCKS, image_blocks
+from zeropose.visual.handcrafted_maps import compute_maps
+from zeropose.visual.handcrafted_patch import PATCH_BLOCKS, patch_blocks, position_frequencies
+
+CROP_SIZE = 224
+GRID = 16  # patches per side (DINOv2 ViT-S/14 at 224 px)
+PATCH_PX = CROP_SIZE // GRID  # 14
+EMBED_DIM = 128
+
+
+def _default_patch_weights() -> dict[str, float]:
+    return {
+        "grad1": 0.08,
+        "grad3": 0.10,
+        "grad5": 0.07,
+        "edge3": 0.12,
+        "edge7": 0.13,
+        "colour1": 0.10,
+        "colour3": 0.10,
+        "position": 0.30,
+    }
+
+
+def _default_image_weights() -> dict[str, float]:
+    return {"colour": 0.40, "layout": 0.15, "outline": 0.15, "texture": 0.15, "shape": 0.15}
+
+
+@dataclass(frozen=True)
+class HandcraftedConfig:
+    """Settings of :class:`HandcraftedBackend` (defaults are the measured ones).
+
+    patch_coverage: a patch is valid when at least this fraction of its pixels is on the
+    mask. work_factor: crops are area-averaged by this integer factor before features
+    (2: 112 x 112, 7 px cells). max_wb_gain: clip of the grey-world white-balance gains
+    (1.0 disables white balance). sat_lo / sat_hi / dark_value: when a pixel counts as
+    chromatic. grad_eps / edge_eps / texture_eps: noise floors of the gradient histograms.
+    position_dirs / position_scales: frequencies of the position code (cycles per RMS
+    radius). patch_weights / image_weights: share of each block in the squared norm.
+    batch_chunk: crops processed together (bounds memory).
+    """
+
+    patch_coverage: float = 0.3
+    work_factor: int = 2
+    max_wb_gain: float = 1.0
+    sat_lo: float = 0.12
+    sat_hi: float = 0.4
+    dark_value: float = 0.12
+    grad_eps: float = 0.3
+    edge_eps: float = 0.3
+    texture_eps: float = 0.02
+    layout_grid: int = 7
+    position_dirs: int = 6
+    position_scales: tuple[float, ...] = (1.0, 2.0)
+    patch_weights: dict[str, float] = field(default_factory=_default_patch_weights)
+    image_weights: dict[str, float] = field(default_factory=_default_image_weights)
+    batch_chunk: int = 32
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.patch_coverage <= 1.0:
+            raise ValueError(f"patch_coverage must be in (0, 1], got {self.patch_coverage}")
+        if self.work_factor not in (1, 2, 7, 14):
+            raise ValueError(f"work_factor must divide the 14 px patch (1, 2, 7, 14), got {self.work_factor}")
+        if self.max_wb_gain < 1.0:
+            raise ValueError(f"max_wb_gain must be >= 1, got {self.max_wb_gain}")
+        if not 0.0 <= self.sat_lo < self.sat_hi:
+            raise ValueError(f"need 0 <= sat_lo < sat_hi, got {self.sat_lo}, {self.sat_hi}")
+        if self.batch_chunk < 1:
+            raise ValueError(f"batch_chunk must be >= 1, got {self.batch_chunk}")
+        for name, ws in (("patch_weights", self.patch_weights), ("image_weights", self.image_weights)):
+            if any(v < 0 for v in ws.values()) or sum(ws.values()) <= 0:
+                raise ValueError(f"{name} must be non-negative with a positive sum, got {ws}")
+
+
+class HandcraftedBackend:
+    """Weight-free visual backend (registry name "handcrafted"); see the module doc.
+
+    ``HandcraftedBackend(config=None, **overrides)``: overrides are
+    :class:`HandcraftedConfig` fields (e.g. ``patch_coverage=0.5``).
+    """
+
+    name = "handcrafted"
+    version = "1"
+    crop_size = CROP_SIZE
+    embed_dim = EMBED_DIM
+    grid = GRID
+    num_patches = GRID * GRID
+
+    def __init__(self, config: HandcraftedConfig | None = None, **overrides) -> None:
+        known = {f.name for f in fields(HandcraftedConfig)}
+        unknown = sorted(set(overrides) - known)
+        if unknown:
+            raise TypeError(f"unknown HandcraftedBackend options {unknown}; known: {sorted(known)}")
+        base = config or HandcraftedConfig()
+        if overrides:
+            base = HandcraftedConfig(**{**{k: getattr(base, k) for k in known}, **overrides})
+        self.config = base
+        cfg = base
+        for name, ws, allowed in (
+            ("patch_weights", cfg.patch_weights, PATCH_BLOCKS),
+            ("image_weights", cfg.image_weights, IMAGE_BLOCKS),
+        ):
+            if set(ws) - set(allowed):
+                raise ValueError(f"{name} has unknown blocks {sorted(set(ws) - set(allowed))}; known: {allowed}")
+        self._patch_order = [k for k in PATCH_BLOCKS if cfg.patch_weights.get(k, 0.0) > 0]
+        self._image_order = [k for k in IMAGE_BLOCKS if cfg.image_weights.get(k, 0.0) > 0]
+        work = CROP_SIZE // cfg.work_factor
+        cell = PATCH_PX // cfg.work_factor
+        rows = np.arange(work) // cell
+        self._cell_index = (rows[:, None] * GRID + rows[None, :]).ravel().astype(np.int64)
+        self._coords = ((np.arange(work) + 0.5) * cfg.work_factor - 0.5).astype(np.float32)
+        c = (np.arange(GRID) + 0.5) * PATCH_PX - 0.5
+        yy, xx = np.meshgrid(c, c, indexing="ij")
+        self._centres = np.stack([xx.ravel(), yy.ravel()], axis=1).astype(np.float32)
+        self._freqs = position_frequencies(cfg.position_dirs, tuple(cfg.position_scales))
+        for arr in (self._cell_index, self._coords, self._centres, self._freqs):
+            arr.setflags(write=False)
+
+    # ------------------------------------------------------------------ public
+    def embed(self, crops: np.ndarray, masks: np.ndarray) -> VisualEmbeddings:
+        """Embed B crops.
+
+        crops: (B, 224, 224, 3) uint8 RGB; masks: (B, 224, 224) bool object masks.
+        Returns ``VisualEmbeddings`` with image (B, 128) float32, patches (B, 256, 128)
+        float32 (rows unit norm) and patch_valid (B, 256) bool (patch mask coverage >=
+        ``patch_coverage``). Raises ``ValueError`` on wrong shapes or dtypes.
+        """
+        crops, masks = self._check(crops, masks)
+        B = crops.shape[0]
+        image = np.zeros((B, EMBED_DIM), np.float32)
+        patches = np.zeros((B, self.num_patches, EMBED_DIM), np.float32)
+        valid = np.zeros((B, self.num_patches), bool)
+        step = self.config.batch_chunk
+        for s in range(0, B, step):
+            sl = slice(s, s + step)
+            image[sl], patches[sl], valid[sl] = self._embed_chunk(crops[sl], masks[sl])
+        return VisualEmbeddings(image=image, patches=patches, patch_valid=valid)
+
+    # ----------------------------------------------------------------- private
+    def _check(self, crops: np.ndarray, masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        crops = np.asarray(crops)
+        masks = np.asarray(masks)
+        S = CROP_SIZE
+        if crops.ndim != 4 or crops.shape[1:] != (S, S, 3):
+            raise ValueError(f"crops must have shape (B, {S}, {S}, 3), got {crops.shape}")
+        if crops.dtype != np.uint8:
+            raise ValueError(f"crops must be uint8, got {crops.dtype} (shape {crops.shape})")
+        if masks.shape != crops.shape[:3]:
+            raise ValueError(f"masks must have shape {crops.shape[:3]}, got {masks.shape}")
+        if masks.dtype != np.bool_:
+            raise ValueError(f"masks must be bool, got {masks.dtype} (shape {masks.shape})")
+        return np.ascontiguousarray(crops), np.ascontiguousarray(masks)
+
+    def _embed_chunk(self, crops: np.ndarray, masks: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        cfg = self.config
+        maps = compute_maps(
+            crops,
+            masks,
+            factor=cfg.work_factor,
+            max_wb_gain=cfg.max_wb_gain,
+            sat_lo=cfg.sat_lo,
+            sat_hi=cfg.sat_hi,
+            dark_value=cfg.dark_value,
+        )
+        b = crops.shape[0]
+        cell = PATCH_PX // cfg.work_factor
+        # exact: the working mask is an area average of the full-resolution one
+        cov = maps.mask.reshape(b, GRID, cell, GRID, cell).sum(axis=4).sum(axis=2).reshape(b, -1) / (cell * cell)
+        valid = cov >= np.float32(cfg.patch_coverage - 1e-6)
+        cells = cell_histograms(maps, self._cell_index, GRID)
+        pb = patch_blocks(cells, maps.mask, self._centres, self._coords, self._freqs, cfg.grad_eps, cfg.edge_eps)
+        ib = image_blocks(cells, maps.mask, self._coords, cfg.layout_grid, cfg.texture_eps)
+        patches = _assemble([pb[k] for k in self._patch_order], [cfg.patch_weights[k] for k in self._patch_order])
+        image = _assemble([ib[k] for k in self._image_order], [cfg.image_weights[k] for k in self._image_order])
+        return image, patches, valid
+
+
+def _assemble(blocks: list[np.ndarray], weights: list[float]) -> np.ndarray:
+    """Concatenate blocks (..., k_i) scaled by sqrt(weight share), zero-pad to C, L2-normalise."""
+    total = float(sum(weights))
+    parts = [blk * np.float32(np.sqrt(w / total)) for blk, w in zip(blocks, weights)]
+    v = np.concatenate(parts, axis=-1)
+    if v.shape[-1] > EMBED_DIM:
+        raise ValueError(f"descriptor has {v.shape[-1]} values, more than C={EMBED_DIM}")
+    out = np.zeros(v.shape[:-1] + (EMBED_DIM,), np.float32)
+    out[..., : v.shape[-1]] = v
+    n = np.linalg.norm(out, axis=-1, keepdims=True)
+    # an all-zero vector (no mask, no texture) becomes a fixed unit vector, not NaN
+    out = np.where(n > 1e-8, out / np.maximum(n, 1e-12), 0.0).astype(np.float32)
+    empty = n[..., 0] <= 1e-8
+    if np.any(empty):
+        out[empty, EMBED_DIM - 1] = 1.0
+    return out
