@@ -25,8 +25,8 @@ Upload a CAD model to `/v1/objects` (onboarding runs in the background; poll its
 post RGB-D frames to `/v1/estimate`. Every error is an RFC 9457 problem
 (`application/problem+json`) with `code`, `field` and `request_id`.
 
-Auth: `Authorization: Bearer <key>` or `X-API-Key: <key>`. Roles: `onboard` (objects, read own
-jobs), `estimate` (estimate, read objects), `admin` (everything, incl. job list/cancel/retry).
+Auth: `Authorization: Bearer <key>` or `X-API-Key: <key>`. Roles: `onboard` (objects, read a
+job), `estimate` (estimate, read objects), `admin` (everything, incl. job list/cancel/retry).
 Keys are managed with `python -m app.cli keys ...`.
 """
 

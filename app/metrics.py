@@ -50,6 +50,7 @@ class Metrics:
         )
         self.pool_size = Gauge("zeropose_pool_size", "Warm estimators in the pool", registry=r)
         self.pool_busy = Gauge("zeropose_pool_busy", "Estimators running a request", registry=r)
+        self.pool_utilisation = Gauge("zeropose_pool_utilisation", "Busy estimators / pool size (0..1)", registry=r)
         self.pool_waiting = Gauge("zeropose_pool_waiting", "Estimate requests waiting for an estimator", registry=r)
         self.pool_rejected = Counter("zeropose_pool_rejected", "Estimate requests rejected with 503 (queue full)", registry=r)
         self.pool_timeouts = Counter("zeropose_pool_timeouts", "Estimate requests answered 504", registry=r)

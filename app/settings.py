@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from functools import cached_property
 from pathlib import Path
 from typing import Literal
 
@@ -46,7 +45,9 @@ class Settings(BaseSettings):
     visual_backend: str = "handcrafted"
     proposal_backend: str = "rgbd"
     dinov2_weights: Path | None = None
+    dinov2_arch: str = Field("vits14", description="DINOv2 architecture of dinov2_weights (vits14, vitb14, ...).")
     fastsam_weights: Path | None = None
+    sam_weights: Path | None = None
     device: str = "cpu"
 
     # caches, logs
@@ -61,11 +62,11 @@ class Settings(BaseSettings):
             raise ValueError(f"default_num_templates must be 6, 42, 162 or 642, got {self.default_num_templates}")
         return self
 
-    @cached_property
+    @property
     def resolved_database_url(self) -> str:
         return self.database_url or f"sqlite:///{(self.data_dir / 'zeropose.db').as_posix()}"
 
-    @cached_property
+    @property
     def resolved_blob_dir(self) -> Path:
         return self.blob_dir if self.blob_dir is not None else self.data_dir / "blobs"
 

@@ -23,4 +23,7 @@ if [ ! -x .venv/bin/python ]; then
   .venv/bin/pip install -q --upgrade pip
 fi
 .venv/bin/pip install -q -e ".[${EXTRAS}]"
+case ",${EXTRAS}," in
+  *,neural,*) .venv/bin/pip install -q --no-deps ultralytics==8.4.190 ;;  # FastSAM; --no-deps keeps opencv-python out
+esac
 echo "setup: done (.venv, extras: ${EXTRAS})"

@@ -67,6 +67,17 @@ def import_optional(module: str, backend: str):
         raise NeuralDependencyError(backend, _PIP_NAMES.get(module.split(".")[0], module.split(".")[0]), exc) from exc
 
 
+def torch_device(torch, device: str, backend: str):
+    """``torch.device(device)``, refusing (ValueError) a CUDA device on a machine without one."""
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError) as exc:
+        raise ValueError(f"{backend}: invalid device {device!r} ({exc})") from exc
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise ValueError(f"{backend}: device {device!r} asked for, but torch sees no CUDA device here; use 'cpu'")
+    return dev
+
+
 def require_weights_file(path: str | Path | None, *, setting: str, expected: str) -> Path:
     """Return ``path`` resolved, or raise :class:`BackendLoadError` if it is unset, missing or unreadable."""
     if path is None or str(path).strip() == "":
@@ -104,6 +115,13 @@ def _setting(settings: Any, name: str) -> str | None:
     return None
 
 
+def _has_module(name: str) -> bool:
+    try:
+        return importlib.util.find_spec(name) is not None
+    except (ImportError, ValueError):  # a parent package missing, or a module without a spec
+        return False
+
+
 def backend_status(settings: Mapping[str, Any] | Any | None = None) -> list[BackendStatus]:
     """Status of every built-in visual and proposal backend.
 
@@ -117,13 +135,13 @@ def backend_status(settings: Mapping[str, Any] | Any | None = None) -> list[Back
         settings = os.environ
     out: list[BackendStatus] = []
     for kind, name, modules, impl, needs_weights in _BACKENDS:
-        missing = [m for m in modules if importlib.util.find_spec(m) is None]
+        missing = [m for m in modules if not _has_module(m)]
         if missing:
             pkgs = ", ".join(_PIP_NAMES.get(m, m) for m in missing)
             reason = f"package(s) not installed: {pkgs} (install: pip install -e \".[neural]\")"
             out.append(BackendStatus(kind, name, False, reason))
             continue
-        if importlib.util.find_spec(impl) is None:
+        if not _has_module(impl):
             out.append(BackendStatus(kind, name, False, f"module {impl} is not present in this install"))
             continue
         if not needs_weights:

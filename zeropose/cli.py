@@ -65,7 +65,7 @@ def _estimate(args) -> int:
 def _backends(args) -> int:
     from zeropose.backends_report import backend_status
 
-    for s in backend_status({}):
+    for s in backend_status(None):
         print(f"{s.kind:9s} {s.name:12s} {'usable' if s.usable else 'unusable':9s} {s.reason}")
     return 0
 

@@ -24,7 +24,6 @@ PARAMS_DOC = (
 @router.post(
     "/estimate",
     response_model=EstimateResponse,
-    response_model_exclude_none=True,
     dependencies=[Depends(require("estimate"))],
     responses=problem_responses(401, 403, 404, 409, 413, 422, 503, 504),
     summary="Detect the objects in a frame and estimate their 6D poses",

@@ -11,7 +11,9 @@ import enum
 import logging
 import os
 import socket
+import threading
 import time
+from dataclasses import dataclass
 from typing import Callable
 
 from sqlalchemy import select
@@ -50,105 +52,150 @@ LocalCancel = Callable[[], str | None]
 
 def _set_final(
     deps: JobDeps, job_id: str, job_status: str, obj_status: str, *, code: str | None = None,
-    message: str | None = None, timings: dict | None = None, requeue_attempt_refund: bool = False,
-) -> None:
+    message: str | None = None, timings: dict | None = None, refund_attempt: bool = False,
+) -> bool:
+    """Record the end of this worker's run; a no-op (False) when the job is no longer ours."""
     now = utcnow()
     with deps.sessions.begin() as s:
         job = s.get(Job, job_id)
-        if job is None:
-            return
-        job.status = job_status
-        job.updated_at = now
+        if job is None or job.status != JobStatus.RUNNING or job.worker != deps.worker:
+            return False
+        job.status, job.updated_at = job_status, now
         job.error_code, job.error_message = code, message
         if timings is not None:
             job.timings = {**(job.timings or {}), **timings}
-        if job_status in JobStatus.FINAL:
-            job.finished_at = now
-        else:
-            job.finished_at = None
-        if requeue_attempt_refund:
+        job.finished_at = now if job_status in JobStatus.FINAL else None
+        if refund_attempt:
             job.attempts = max(0, job.attempts - 1)
         if job_status == JobStatus.CANCELLED:
             job.cancel_requested = False
-        obj = job.object
-        obj.status = obj_status
-        obj.updated_at = now
+        job.object.status, job.object.updated_at = obj_status, now
+        return True
 
 
-def run_onboarding_job(job_id: str, deps: JobDeps, *, local_cancel: LocalCancel | None = None) -> JobOutcome:
-    """Claim the queued job, onboard its object, store the templates, mark the object ready."""
-    from zeropose.mesh import MeshError, load_mesh
-    from zeropose.onboarding import OnboardingCancelled, onboard_timed, template_set_from_bytes, template_set_to_bytes
+class _Heartbeat:
+    """Touches the running job every ``interval`` s from a side thread, so long single steps
+    (one big embedding batch) do not look like a dead worker."""
 
-    settings = deps.settings
+    def __init__(self, deps: JobDeps, job_id: str, interval: float) -> None:
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, args=(deps, job_id, interval), daemon=True,
+                                        name=f"heartbeat-{job_id[:12]}")
+
+    def _loop(self, deps: JobDeps, job_id: str, interval: float) -> None:
+        while not self._stop.wait(interval):
+            try:
+                with deps.sessions.begin() as s:
+                    if not JobRepository(s).heartbeat(job_id, utcnow()):
+                        return
+            except Exception as exc:  # a busy DB: try again next time
+                log.warning("heartbeat failed: %s", exc, extra={"job_id": job_id})
+
+    def __enter__(self) -> "_Heartbeat":
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+
+
+@dataclass(frozen=True)
+class _Claim:
+    object_id: str
+    source_blob: str
+    units: str
+    file_type: str | None
+    options: dict
+    attempts: int
+    max_attempts: int
+    queued_s: float
+
+
+def _claim(deps: JobDeps, job_id: str) -> _Claim | None:
     now = utcnow()
     with deps.sessions.begin() as s:
         repo = JobRepository(s)
         job = repo.get(job_id)
         if job is None:
-            return JobOutcome.SKIPPED
-        enqueued_at = job.updated_at  # last change of a queued job = when it was (re-)queued
+            return None
+        enqueued_at = job.updated_at  # the last change of a queued job is when it was (re-)queued
         if not repo.claim(job_id, deps.worker, now):
-            return JobOutcome.SKIPPED
+            return None
         s.refresh(job)
         obj = job.object
         obj.status, obj.updated_at = ObjectStatus.ONBOARDING, now
-        object_id, source_blob = obj.id, obj.source_blob
-        units, file_type, options = obj.units_requested, obj.file_type, dict(obj.options)
-        attempts, max_attempts = job.attempts, job.max_attempts
-        queued_s = max(0.0, (now - enqueued_at).total_seconds())
-    log.info("onboarding started", extra={"job_id": job_id, "object_id": object_id, "attempt": attempts})
+        return _Claim(obj.id, obj.source_blob, obj.units_requested, obj.file_type, dict(obj.options), job.attempts,
+                      job.max_attempts, max(0.0, (now - enqueued_at).total_seconds()))
 
+
+def run_onboarding_job(job_id: str, deps: JobDeps, *, local_cancel: LocalCancel | None = None) -> JobOutcome:
+    """Claim the queued job, onboard its object, store the templates, mark the object ready.
+
+    Safe to call from any process and more than once: only the caller whose claim
+    (queued -> running) succeeds does the work; the others get ``SKIPPED``.
+    """
+    claim = _claim(deps, job_id)
+    if claim is None:
+        return JobOutcome.SKIPPED
+    log.info("onboarding started", extra={"job_id": job_id, "object_id": claim.object_id, "attempt": claim.attempts})
+    with _Heartbeat(deps, job_id, max(0.5, deps.settings.job_lease_s / 4)):
+        return _execute(job_id, deps, claim, local_cancel)
+
+
+def _execute(job_id: str, deps: JobDeps, claim: _Claim, local_cancel: LocalCancel | None) -> JobOutcome:
+    from zeropose.mesh import MeshError, load_mesh
+    from zeropose.onboarding import OnboardingCancelled, onboard_timed, template_set_from_bytes, template_set_to_bytes
+
+    settings = deps.settings
     t0 = time.perf_counter()
-    state = {"last_progress": 0.0, "last_poll": 0.0, "db_cancel": False}
+    state = {"last_progress": 0.0, "last_poll": 0.0, "lost": False}
 
     def progress(done: int, total: int) -> None:
         t = time.perf_counter()
         if done < total and t - state["last_progress"] < _PROGRESS_EVERY_S:
             return
         state["last_progress"] = t
-        with deps.sessions.begin() as s2:
-            if not JobRepository(s2).heartbeat(job_id, utcnow(), done, total):
-                state["db_cancel"] = True  # no longer ours (deleted, cancelled, re-queued)
+        with deps.sessions.begin() as s:
+            if not JobRepository(s).heartbeat(job_id, utcnow(), done, total):
+                state["lost"] = True  # no longer running (deleted, re-queued elsewhere)
 
     def should_cancel() -> bool:
         if local_cancel is not None and local_cancel():
             return True
         t = time.perf_counter()
-        if not state["db_cancel"] and t - state["last_poll"] >= _CANCEL_POLL_S:
+        if not state["lost"] and t - state["last_poll"] >= _CANCEL_POLL_S:
             state["last_poll"] = t
-            with deps.sessions.begin() as s2:
-                repo2 = JobRepository(s2)
-                if repo2.cancel_requested(job_id) or not repo2.heartbeat(job_id, utcnow()):
-                    state["db_cancel"] = True
-        return bool(state["db_cancel"])
+            with deps.sessions() as s:
+                if not JobRepository(s).still_ours(job_id, deps.worker):
+                    state["lost"] = True  # cancel requested, deleted, or taken over
+        return bool(state["lost"])
 
-    timings: dict[str, float] = {"queued_s": round(queued_s, 3)}
+    timings: dict[str, float] = {"queued_s": round(claim.queued_s, 3)}
     key: str | None = None
     try:
         try:
-            data = deps.blobs.get(source_blob)
+            data = deps.blobs.get(claim.source_blob)
         except BlobNotFound:
             raise _PermanentError("source_blob_missing", "the uploaded CAD file is missing from the blob store") from None
         tm = time.perf_counter()
-        model = load_mesh(data, units, file_type=file_type, max_faces=settings.max_faces, decimate=bool(options.get("decimate")))
+        model = load_mesh(data, claim.units, file_type=claim.file_type, max_faces=settings.max_faces,
+                          decimate=bool(claim.options.get("decimate")))
         timings["load_mesh_s"] = round(time.perf_counter() - tm, 3)
-        progress(0, int(options["num_templates"]))
-        config = onboarding_config(options, settings.visual_backend)
-        visual = deps.visual()
-        result = onboard_timed(
-            model, config, object_id=object_id, visual=visual, renderer=deps.renderer(),
-            progress=progress, should_cancel=should_cancel,
-        )
-        ts = result.templates
+        progress(0, int(claim.options["num_templates"]))
+        config = onboarding_config(claim.options, settings.visual_backend)
+        result = onboard_timed(model, config, object_id=claim.object_id, visual=deps.visual(),
+                               renderer=deps.renderer(), progress=progress, should_cancel=should_cancel)
         timings.update({"render_s": round(result.timings.render, 3), "visual_s": round(result.timings.visual, 3),
                         "geometric_s": round(result.timings.geometric, 3)})
         if should_cancel():
-            raise OnboardingCancelled(object_id)
+            raise OnboardingCancelled(claim.object_id)
+
+        # blob first (atomic), read back and loaded, and only then the row that points at it
         tst = time.perf_counter()
         key = new_blob_key("templates", "npz")
-        deps.blobs.put(key, template_set_to_bytes(ts))
-        stored = template_set_from_bytes(deps.blobs.get(key))  # complete and loadable, as stored
+        deps.blobs.put(key, template_set_to_bytes(result.templates))
+        stored = template_set_from_bytes(deps.blobs.get(key))
         timings["store_s"] = round(time.perf_counter() - tst, 3)
         timings["run_s"] = round(time.perf_counter() - t0, 3)
         old_blob, committed, job_gone = None, False, False
@@ -177,16 +224,16 @@ def run_onboarding_job(job_id: str, deps: JobDeps, *, local_cancel: LocalCancel 
             key = None
             if job_gone:
                 return JobOutcome.CANCELLED
-            raise OnboardingCancelled(object_id)
+            raise OnboardingCancelled(claim.object_id)
         key_done, key = key, None
         if old_blob and old_blob != key_done:
             deps.blobs.delete(old_blob)
         if deps.on_object_changed is not None:
-            deps.on_object_changed(object_id)
+            deps.on_object_changed(claim.object_id)
         if deps.metrics is not None:
             deps.metrics.onboarding_seconds.observe(timings["run_s"])
-        log.info("onboarding succeeded", extra={"job_id": job_id, "object_id": object_id, "run_s": timings["run_s"],
-                                                "num_templates": stored.num_templates})
+        log.info("onboarding succeeded", extra={"job_id": job_id, "object_id": claim.object_id,
+                                                "run_s": timings["run_s"], "num_templates": stored.num_templates})
         return JobOutcome.SUCCEEDED
     except OnboardingCancelled:
         timings["run_s"] = round(time.perf_counter() - t0, 3)
@@ -194,19 +241,18 @@ def run_onboarding_job(job_id: str, deps: JobDeps, *, local_cancel: LocalCancel 
         with deps.sessions() as s:
             job = s.get(Job, job_id)
             if job is None:
-                return JobOutcome.CANCELLED
-            user_cancel = job.cancel_requested or job.status == JobStatus.CANCELLED
-            still_ours = job.status == JobStatus.RUNNING and job.worker == deps.worker
-        if not still_ours and not user_cancel:
-            return JobOutcome.SKIPPED  # re-queued by someone else (e.g. declared orphaned)
+                return JobOutcome.CANCELLED  # deleted
+            user_cancel = bool(job.cancel_requested)
         if reason == "shutdown" and not user_cancel:
-            _set_final(deps, job_id, JobStatus.QUEUED, ObjectStatus.PENDING, timings=timings, requeue_attempt_refund=True)
-            log.info("onboarding interrupted by shutdown; re-queued", extra={"job_id": job_id})
-            return JobOutcome.REQUEUED
-        _set_final(deps, job_id, JobStatus.CANCELLED, ObjectStatus.CANCELLED, code="cancelled",
-                   message="cancelled on request", timings=timings)
-        log.info("onboarding cancelled", extra={"job_id": job_id})
-        return JobOutcome.CANCELLED
+            if _set_final(deps, job_id, JobStatus.QUEUED, ObjectStatus.PENDING, timings=timings, refund_attempt=True):
+                log.info("onboarding interrupted by shutdown; re-queued", extra={"job_id": job_id})
+                return JobOutcome.REQUEUED
+            return JobOutcome.SKIPPED
+        if _set_final(deps, job_id, JobStatus.CANCELLED, ObjectStatus.CANCELLED, code="cancelled",
+                      message="cancelled on request", timings=timings):
+            log.info("onboarding cancelled", extra={"job_id": job_id})
+            return JobOutcome.CANCELLED
+        return JobOutcome.SKIPPED  # taken over by another worker (declared orphaned)
     except (_PermanentError, MeshError, ValueError) as exc:
         # Deterministic: another attempt would fail the same way (bad mesh, degenerate templates).
         if key is not None:
@@ -221,13 +267,15 @@ def run_onboarding_job(job_id: str, deps: JobDeps, *, local_cancel: LocalCancel 
             deps.blobs.delete(key)
         timings["run_s"] = round(time.perf_counter() - t0, 3)
         message = f"{type(exc).__name__}: {exc}"
-        if attempts < max_attempts:
+        if claim.attempts < claim.max_attempts:
             _set_final(deps, job_id, JobStatus.QUEUED, ObjectStatus.PENDING, code="attempt_failed",
-                       message=f"attempt {attempts} of {max_attempts} failed: {message}", timings=timings)
-            log.warning("onboarding attempt failed; will retry", extra={"job_id": job_id, "attempt": attempts, "error": message})
+                       message=f"attempt {claim.attempts} of {claim.max_attempts} failed: {message}", timings=timings)
+            log.warning("onboarding attempt failed; will retry",
+                        extra={"job_id": job_id, "attempt": claim.attempts, "error": message})
             return JobOutcome.RETRY
         _set_final(deps, job_id, JobStatus.FAILED, ObjectStatus.FAILED, code="attempts_exhausted",
-                   message=f"failed {attempts} of {max_attempts} attempts; last error: {message}", timings=timings)
+                   message=f"failed {claim.attempts} of {claim.max_attempts} attempts; last error: {message}",
+                   timings=timings)
         log.error("onboarding failed after all attempts", extra={"job_id": job_id, "error": message})
         return JobOutcome.FAILED
 

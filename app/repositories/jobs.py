@@ -69,9 +69,10 @@ class JobRepository:
         )
         return res.rowcount == 1
 
-    def cancel_requested(self, job_id: str) -> bool:
-        row = self.s.execute(select(Job.cancel_requested, Job.status).where(Job.id == job_id)).first()
-        return row is None or bool(row[0]) or row[1] == JobStatus.CANCELLED
+    def still_ours(self, job_id: str, worker: str) -> bool:
+        """The job exists, is running on ``worker`` and nobody asked to cancel it."""
+        row = self.s.execute(select(Job.status, Job.worker, Job.cancel_requested).where(Job.id == job_id)).first()
+        return row is not None and row[0] == JobStatus.RUNNING and row[1] == worker and not row[2]
 
     def counts_by_status(self) -> dict[str, int]:
         counts = {s: 0 for s in JobStatus.ALL}

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import base64
+import dataclasses
 import json
 import logging
 import time
@@ -78,12 +79,12 @@ class EstimationService:
         rgb = decode_rgb(rgb_data, max_px)
         depth = decode_depth(depth_data, max_px)
         t_decode = time.perf_counter() - t0
-        objs = self._resolve_objects(params.object_ids)
-        try:
-            frame = Frame.create(rgb, depth, np.asarray(params.K_flat(), dtype=np.float64), params.depth_scale,
-                                 [o.id for o in objs])
+        try:  # validate the input before looking anything up: 422 comes before 404 / 409
+            frame = Frame.create(rgb, depth, np.asarray(params.K_flat(), dtype=np.float64), params.depth_scale)
         except FrameError as exc:
             raise ProblemError(422, "invalid_frame", str(exc), field=_FRAME_FIELDS.get(exc.field, exc.field)) from None
+        objs = self._resolve_objects(params.object_ids)
+        frame = dataclasses.replace(frame, object_ids=tuple(o.id for o in objs))
         tl = time.perf_counter()
         sets = [self.c.objects.template_set(o) for o in objs]
         return frame, sets, {"decode_s": t_decode, "templates_s": time.perf_counter() - tl}

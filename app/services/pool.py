@@ -33,30 +33,32 @@ class PoolTimeout(Exception):
     """The request did not finish within the timeout."""
 
 
-def _backend_kwargs(name: str, settings: Settings, kind: str) -> dict[str, Any]:
-    kw: dict[str, Any] = {}
-    if kind == "visual" and name == "dinov2":
-        if settings.dinov2_weights is not None:
-            kw["weights"] = settings.dinov2_weights
-        kw["device"] = settings.device
-    if kind == "proposal" and name in ("fastsam", "sam"):
-        if settings.fastsam_weights is not None:
-            kw["weights"] = settings.fastsam_weights
-        kw["device"] = settings.device
+_WEIGHTS = {"dinov2": "dinov2_weights", "fastsam": "fastsam_weights", "sam": "sam_weights"}
+
+
+def _backend_kwargs(name: str, settings: Settings) -> dict[str, Any]:
+    """Constructor arguments of a built-in backend: neural ones get their weights and device.
+    (A missing weights path is passed on as None: the backend raises a BackendLoadError naming
+    the setting.)"""
+    if name not in _WEIGHTS:
+        return {}
+    kw: dict[str, Any] = {"weights": getattr(settings, _WEIGHTS[name]), "device": settings.device}
+    if name == "dinov2":
+        kw["arch"] = settings.dinov2_arch
     return kw
 
 
 def build_visual_backend(settings: Settings):
     from zeropose.visual import create_visual_backend
 
-    return create_visual_backend(settings.visual_backend, **_backend_kwargs(settings.visual_backend, settings, "visual"))
+    return create_visual_backend(settings.visual_backend, **_backend_kwargs(settings.visual_backend, settings))
 
 
 def build_proposal_backend(settings: Settings):
     from zeropose.discovery import create_proposal_backend
 
     name = settings.proposal_backend
-    return create_proposal_backend(name, **_backend_kwargs(name, settings, "proposal"))
+    return create_proposal_backend(name, **_backend_kwargs(name, settings))
 
 
 def backend_label(backend: Any) -> dict[str, str]:
@@ -135,6 +137,7 @@ class EstimatorPool:
     def _update_gauges(self) -> None:
         if self.metrics is not None:
             self.metrics.pool_busy.set(self._busy)
+            self.metrics.pool_utilisation.set(self._busy / self.size)
             self.metrics.pool_waiting.set(self.waiting)
 
     def _work(self, fn: Callable[[Any], T], submitted: float) -> tuple[T, float]:

@@ -56,3 +56,28 @@ def test_predictions_on_other_images_are_dropped(gt_masks):
 def test_mask_size_mismatch_raises(gt_masks):
     with pytest.raises(ValueError, match="mask size"):
         evaluate_segmentation(gt_masks, [SegmentationRow.from_mask(1, 1, 1, 0.9, np.ones((10, 10), bool))])
+
+
+def test_load_gt_masks_from_a_bop_folder(tmp_path, gt_masks):
+    import json
+
+    import cv2
+
+    from zeropose.bop.coco_eval import load_gt_masks
+    from zeropose.bop.rle import mask_to_rle
+
+    scene = tmp_path / "000001"
+    (scene / "mask_visib").mkdir(parents=True)
+    gt = {}
+    for g in gt_masks:
+        k = len(gt.setdefault(str(g.im_id), []))
+        gt[str(g.im_id)].append({"obj_id": g.obj_id, "cam_R_m2c": np.eye(3).ravel().tolist(), "cam_t_m2c": [0, 0, 500]})
+        cv2.imwrite(str(scene / "mask_visib" / f"{g.im_id:06d}_{k:06d}.png"), g.mask.astype(np.uint8) * 255)
+    (scene / "scene_gt.json").write_text(json.dumps(gt))
+    loaded = load_gt_masks(tmp_path, 1, [1, 2])
+    assert [(m.im_id, m.obj_id) for m in loaded] == [(g.im_id, g.obj_id) for g in gt_masks]
+    assert all(np.array_equal(a.mask, b.mask) for a, b in zip(loaded, gt_masks))
+    # GT given as RLE works the same
+    as_rle = [GtMask(m.scene_id, m.im_id, m.obj_id, mask_to_rle(m.mask)) for m in loaded]
+    preds = [SegmentationRow.from_mask(g.scene_id, g.im_id, g.obj_id, 0.5, g.mask) for g in gt_masks]
+    assert evaluate_segmentation(as_rle, preds).map == 1.0

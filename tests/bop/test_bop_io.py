@@ -24,7 +24,7 @@ def test_csv_round_trip_is_exact(tmp_path_factory, vals, time):
     path = tmp_path_factory.mktemp("csv") / "res.csv"
     write_bop_csv(path, rows)
     back = read_bop_csv(path)
-    assert len(back) == len(rows)
+    assert back == rows
     for a, b in zip(rows, back):
         assert (a.scene_id, a.im_id, a.obj_id) == (b.scene_id, b.im_id, b.obj_id)
         assert a.score == b.score and a.time == b.time

@@ -25,6 +25,8 @@ class Box:
     size: tuple[float, float, float]  # x, y, z extents (mm)
     yaw_deg: float
     colour: tuple[int, int, int]
+    top_colour: tuple[int, int, int] | None = None  # the upper half, if two-tone
+    base_z: float = 0.0  # height of the bottom face (standing on a table top, say)
 
 
 @dataclass(frozen=True)
@@ -33,6 +35,8 @@ class Cylinder:
     radius: float
     height: float
     colour: tuple[int, int, int]
+    top_colour: tuple[int, int, int] | None = None  # the upper half, if two-tone
+    base_z: float = 0.0  # height of the bottom face (standing on a table top, say)
 
 
 @dataclass(frozen=True)
@@ -52,9 +56,9 @@ class Frame:
         return self.labels == k
 
 
-def _world_from_cam(eye: np.ndarray) -> np.ndarray:
-    """OpenCV camera at ``eye`` looking at the world origin, image y down ~ world -z."""
-    z = -eye / np.linalg.norm(eye)
+def _world_from_cam(eye: np.ndarray, target: np.ndarray) -> np.ndarray:
+    """OpenCV camera at ``eye`` looking at ``target``, image y down ~ world -z."""
+    z = (target - eye) / np.linalg.norm(target - eye)
     x = np.cross(z, np.array([0.0, 0.0, 1.0]))
     x /= np.linalg.norm(x)
     y = np.cross(z, x)
@@ -74,7 +78,7 @@ def _rays(world_from_cam: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 def _hit_box(o: np.ndarray, d: np.ndarray, box: Box) -> tuple[np.ndarray, np.ndarray]:
     c, s = np.cos(np.deg2rad(box.yaw_deg)), np.sin(np.deg2rad(box.yaw_deg))
     R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])  # world_from_box
-    centre = np.array([box.centre_xy[0], box.centre_xy[1], box.size[2] / 2])
+    centre = np.array([box.centre_xy[0], box.centre_xy[1], box.base_z + box.size[2] / 2])
     ob = (o - centre) @ R
     db = d @ R
     half = np.array(box.size) / 2
@@ -93,6 +97,7 @@ def _hit_box(o: np.ndarray, d: np.ndarray, box: Box) -> tuple[np.ndarray, np.nda
 
 def _hit_cylinder(o: np.ndarray, d: np.ndarray, cyl: Cylinder) -> tuple[np.ndarray, np.ndarray]:
     cx, cy = cyl.centre_xy
+    o = o - np.array([0.0, 0.0, cyl.base_z])
     ox, oy = o[..., 0] - cx, o[..., 1] - cy
     dx, dy = d[..., 0], d[..., 1]
     a = dx * dx + dy * dy
@@ -129,14 +134,16 @@ def render(
     noise_mm: float = 1.0,
     missing_fraction: float = 0.01,
     edge_artifacts: bool = False,
+    target_z: float = 0.0,
 ) -> Frame:
     """Ray-cast a frame. ``noise_mm`` is the depth noise at 750 mm (it grows with z^2);
     ``edge_artifacts`` adds sensor-like damage at depth edges: missing pixels and "flying"
-    pixels with a depth between the two sides."""
+    pixels with a depth between the two sides. The camera looks at (0, 0, ``target_z``)."""
     rng = np.random.default_rng(seed)
     el, az = np.deg2rad(elevation_deg), np.deg2rad(azimuth_deg)
-    eye = distance * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
-    world_from_cam = _world_from_cam(eye)
+    target = np.array([0.0, 0.0, target_z])
+    eye = target + distance * np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
+    world_from_cam = _world_from_cam(eye, target)
     if roll_deg:  # rotate the camera about its optical axis
         r = np.deg2rad(roll_deg)
         roll = np.eye(4)
@@ -165,8 +172,12 @@ def render(
     tex = tex / (tex.std() + 1e-9)
     base[:] = np.array([150.0, 100.0, 60.0])
     base += 12.0 * tex[..., None]
+    hit_z = o[..., 2] + np.where(np.isfinite(t_best), t_best, 0.0) * d[..., 2]
     for k, obj in enumerate(objects, start=1):
         base[labels == k] = obj.colour
+        if obj.top_colour is not None:
+            height = obj.size[2] if isinstance(obj, Box) else obj.height
+            base[(labels == k) & (hit_z > obj.base_z + 0.5 * height)] = obj.top_colour
     rgb = base * shade[..., None] + rng.normal(0, 2.0, (H, W, 3))
     rgb = np.clip(rgb, 0, 255).astype(np.uint8)
 
@@ -190,7 +201,11 @@ PALETTE = [(220, 40, 40), (40, 90, 220), (40, 180, 70), (230, 210, 40), (160, 60
 
 
 def random_scene(seed: int, n_objects: int = 4, *, hard: bool = False) -> Frame:
-    """Random boxes and cylinders with non-overlapping footprints, random camera view."""
+    """Random boxes and cylinders with non-overlapping footprints, random camera view.
+
+    ``hard``: objects packed closer (they can touch in the image and occlude), half of them
+    two-tone, more depth noise and sensor damage at depth edges.
+    """
     rng = np.random.default_rng(seed)
     objects: list[Box | Cylinder] = []
     footprints: list[tuple[float, float, float]] = []
@@ -202,12 +217,13 @@ def random_scene(seed: int, n_objects: int = 4, *, hard: bool = False) -> Frame:
         tries += 1
         xy = (float(rng.uniform(-spread, spread)), float(rng.uniform(-spread, spread)))
         colour = PALETTE[colours[len(objects) % len(PALETTE)]]
+        top = PALETTE[colours[(len(objects) + 3) % len(PALETTE)]] if hard and rng.random() < 0.5 else None
         if rng.random() < 0.5:
             size = (float(rng.uniform(50, 130)), float(rng.uniform(50, 130)), float(rng.uniform(50, 160)))
-            obj: Box | Cylinder = Box(xy, size, float(rng.uniform(0, 90)), colour)
+            obj: Box | Cylinder = Box(xy, size, float(rng.uniform(0, 90)), colour, top)
             r = 0.5 * float(np.hypot(size[0], size[1]))
         else:
-            obj = Cylinder(xy, float(rng.uniform(25, 55)), float(rng.uniform(60, 170)), colour)
+            obj = Cylinder(xy, float(rng.uniform(25, 55)), float(rng.uniform(60, 170)), colour, top)
             r = obj.radius
         if any(np.hypot(xy[0] - fx, xy[1] - fy) < r + fr + gap for fx, fy, fr in footprints):
             continue

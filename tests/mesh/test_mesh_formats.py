@@ -171,3 +171,26 @@ def test_file_type_normalisation():
     assert normalize_file_type("GLB") == "glb"
     assert sniff_format(b"ISO-10303-21;\nHEADER;") == "step"
     assert sniff_format(b"ply\nformat ascii 1.0\n") == "ply"
+
+
+def test_gltf_with_external_buffer(tmp_path):
+    files = trimesh.Scene([_box(seed=5)]).export(file_type="gltf")  # {name: bytes}
+    for name, data in files.items():
+        (tmp_path / name).write_bytes(data)
+    model = load_mesh(tmp_path / "model.gltf", units="mm")
+    assert model.source_format == "gltf" and model.has_color
+    np.testing.assert_allclose(model.info.min, SHIFT - SIZE / 2, atol=1e-5)
+
+
+def test_scene_graph_transforms_are_applied_not_undone(tmp_path):
+    """A node rotation in a GLB is applied to the geometry; nothing is recentred afterwards."""
+    scene = trimesh.Scene()
+    R = trimesh.transformations.rotation_matrix(np.pi / 2, [0.0, 0.0, 1.0])
+    R[:3, 3] = (100.0, 0.0, 0.0)
+    scene.add_geometry(_box(colored=False), node_name="a", transform=R)
+    scene.export(tmp_path / "rot.glb")
+    model = load_mesh(tmp_path / "rot.glb", units="mm")
+    expected = _box(colored=False)
+    expected.apply_transform(R)
+    np.testing.assert_allclose(model.info.min, expected.bounds[0], atol=1e-5)
+    np.testing.assert_allclose(model.info.size, [20.0, 30.0, 10.0], atol=1e-5)

@@ -119,13 +119,39 @@ def vits(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def vits_backend(vits):
-    return DINOv2Backend(vits[1], arch="vits14", batch_size=2)
+    return DINOv2Backend(vits[1], arch="vits14")
+
+
+@pytest.fixture(scope="module")
+def vits_emb(vits_backend, crops):
+    """Embeddings of the first two crops, one batch."""
+    c, m = crops
+    return vits_backend.embed(c[:2], m[:2])
+
+
+@pytest.fixture(autouse=True)
+def no_network(monkeypatch):
+    """Every test here fails on any attempt to open a connection or resolve a name."""
+
+    def refuse(*args, **kwargs):
+        raise AssertionError(f"network access attempted: {args}")
+
+    monkeypatch.setattr(socket.socket, "connect", refuse)
+    monkeypatch.setattr(socket, "getaddrinfo", refuse)
+
+
+def assert_same_weights(a: DINOv2Backend, b: DINOv2Backend) -> None:
+    sa, sb = a._model.state_dict(), b._model.state_dict()
+    assert sa.keys() == sb.keys()
+    for k in sa:
+        torch.testing.assert_close(sa[k], sb[k], atol=0, rtol=0, msg=k)
 
 
 @pytest.fixture(scope="module")
 def vitb_path(tmp_path_factory):
     path = tmp_path_factory.mktemp("dinov2b") / "dinov2_vitb14_pretrain.pth"
-    torch.save(random_official_state(768, 12, seed=2), path)
+    # official key layout; fp16 tensors to halve the file (the loader casts to fp32)
+    torch.save({k: v.half() for k, v in random_official_state(768, 12, seed=2).items()}, path)
     return path
 
 
@@ -146,10 +172,10 @@ def _normalise(x: np.ndarray) -> torch.Tensor:
 # --------------------------------------------------------------------------- tests
 
 
-def test_matches_official_forward_and_shapes(vits, vits_backend, crops):
+def test_matches_official_forward_and_shapes(vits, vits_emb, crops):
     sd, _ = vits
     c, m = crops
-    emb = vits_backend.embed(c[:2], m[:2])
+    emb = vits_emb
     assert emb.image.shape == (2, 384) and emb.image.dtype == np.float32
     assert emb.patches.shape == (2, 256, 384) and emb.patches.dtype == np.float32
     assert emb.patch_valid.shape == (2, 256) and emb.patch_valid.dtype == bool
@@ -161,17 +187,16 @@ def test_matches_official_forward_and_shapes(vits, vits_backend, crops):
     np.testing.assert_allclose(emb.patches, F.normalize(pat, dim=-1).numpy(), atol=1e-4)
 
 
-def test_deterministic_and_batch_equals_single(vits_backend, crops):
+def test_deterministic_and_batch_equals_single(vits, vits_emb, crops):
     c, m = crops
-    a = vits_backend.embed(c, m)  # batch_size=2: two chunks
-    b = vits_backend.embed(c, m)
-    np.testing.assert_array_equal(a.image, b.image)
-    np.testing.assert_array_equal(a.patches, b.patches)
-    for i in range(len(c)):
-        one = vits_backend.embed(c[i : i + 1], m[i : i + 1])
-        np.testing.assert_allclose(one.image[0], a.image[i], atol=1e-5)
-        np.testing.assert_allclose(one.patches[0], a.patches[i], atol=1e-5)
-        np.testing.assert_array_equal(one.patch_valid[0], a.patch_valid[i])
+    chunked = DINOv2Backend(vits[1], batch_size=1)  # two chunks of one crop
+    a = chunked.embed(c[:2], m[:2])
+    np.testing.assert_allclose(a.image, vits_emb.image, atol=1e-5)
+    np.testing.assert_allclose(a.patches, vits_emb.patches, atol=1e-5)
+    np.testing.assert_array_equal(a.patch_valid, vits_emb.patch_valid)
+    again = chunked.embed(c[:1], m[:1])
+    np.testing.assert_array_equal(again.image[0], a.image[0])
+    np.testing.assert_array_equal(again.patches[0], a.patches[0])
 
 
 def test_patch_valid_is_30_percent_cell_coverage(vits_backend):
@@ -206,7 +231,9 @@ def test_version_follows_weight_bytes(vits, vits_backend, tmp_path):
     assert vits_backend.version.startswith("vits14-") and len(vits_backend.version) == len("vits14-") + 12
     same = tmp_path / "copy.pth"
     shutil.copy(path, same)
-    assert DINOv2Backend(same).version == vits_backend.version
+    copy = DINOv2Backend(same)
+    assert copy.version == vits_backend.version
+    assert_same_weights(copy, vits_backend)
     changed = dict(sd)
     changed["norm.bias"] = sd["norm.bias"] + 1e-3
     other = tmp_path / "changed.pth"
@@ -214,27 +241,21 @@ def test_version_follows_weight_bytes(vits, vits_backend, tmp_path):
     assert DINOv2Backend(other).version != vits_backend.version
 
 
-def test_timm_layout_safetensors_gives_same_embeddings(vits, vits_backend, crops, tmp_path):
+def test_timm_layout_safetensors_gives_same_network(vits, vits_backend, tmp_path):
     st = pytest.importorskip("safetensors.torch")
     sd, _ = vits
     timm_sd = {official_key_to_timm(k): v for k, v in sd.items() if official_key_to_timm(k)}
     assert "mask_token" not in timm_sd and timm_sd["pos_embed"].shape == (1, 1 + 37 * 37, 384)
     path = tmp_path / "model.safetensors"
     st.save_file({k: v.contiguous() for k, v in timm_sd.items()}, str(path))
-    c, m = crops
-    a = DINOv2Backend(path).embed(c[:1], m[:1])
-    b = vits_backend.embed(c[:1], m[:1])
-    np.testing.assert_allclose(a.image, b.image, atol=1e-6)
-    np.testing.assert_allclose(a.patches, b.patches, atol=1e-6)
+    assert_same_weights(DINOv2Backend(path), vits_backend)
 
 
-def test_nested_and_prefixed_checkpoint(vits, vits_backend, crops, tmp_path):
+def test_nested_and_prefixed_checkpoint(vits, vits_backend, tmp_path):
     sd, _ = vits
     path = tmp_path / "train_ckpt.pth"
     torch.save({"teacher": {f"backbone.{k}": v for k, v in sd.items()}, "iteration": 3}, path)
-    c, m = crops
-    np.testing.assert_allclose(DINOv2Backend(path).embed(c[:1], m[:1]).image, vits_backend.embed(c[:1], m[:1]).image,
-                               atol=1e-6)
+    assert_same_weights(DINOv2Backend(path), vits_backend)
 
 
 def test_vitb14_official_checkpoint(vitb_path, crops):
@@ -289,16 +310,11 @@ def test_bad_settings(vits):
         DINOv2Backend(vits[1], precision="int8")
     with pytest.raises(BackendLoadError, match="no weights file"):
         DINOv2Backend("")
-
-
-def test_no_network_during_load_and_embed(vits, crops, monkeypatch):
-    def refuse(*args, **kwargs):
-        raise AssertionError(f"network access attempted: {args}")
-
-    monkeypatch.setattr(socket.socket, "connect", refuse)
-    monkeypatch.setattr(socket, "getaddrinfo", refuse)
-    c, m = crops
-    DINOv2Backend(vits[1]).embed(c[:1], m[:1])
+    with pytest.raises(ValueError, match="device"):
+        DINOv2Backend(vits[1], device="warp-drive")
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match="no CUDA device"):
+            DINOv2Backend(vits[1], device="cuda:0")
 
 
 @pytest.mark.parametrize("arch", sorted(ARCHS))

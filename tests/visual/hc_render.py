@@ -189,8 +189,10 @@ def scene_crops(
     max_roll: float = 10.0,
     strength: float = 1.0,
     light_scale: float = 1.0,
+    occlusion: float = 0.0,
 ):
-    """Scene-like crops of mesh from dirs (N, 3): other light, perturbed, random roll.
+    """Scene-like crops of mesh from dirs (N, 3): other light, perturbed, random roll,
+    up to ``occlusion`` of the mask cut away by a random straight occluder edge.
 
     -> crops (N, 224, 224, 3) uint8, masks (N, 224, 224) bool, poses (N, 4, 4).
     """
@@ -203,9 +205,48 @@ def scene_crops(
         light = Light(tuple(ld), rng.uniform(2.0, 5.0) * light_scale, rng.uniform(0.2, 0.5) * light_scale)
         rgb, m = views.render(mesh, pose, light)
         bg = int(rng.integers(0, 256))
+        if occlusion > 0:
+            m = occlude(m, rng, occlusion)
         rgb = perturb(rgb, m, rng, strength=strength, bg=bg)
         c, cm = crop_square(rgb, m, bg=bg)
         crops.append(c)
         masks.append(cm)
         poses.append(pose)
     return np.stack(crops), np.stack(masks), np.stack(poses)
+
+
+def occlude(mask: np.ndarray, rng: np.random.Generator, max_frac: float) -> np.ndarray:
+    """Remove a random fraction (0 .. max_frac) of mask (H, W) bool behind a straight edge."""
+    ys, xs = np.nonzero(mask)
+    frac = rng.uniform(0.0, max_frac)
+    if frac <= 0 or ys.size < 50:
+        return mask
+    a = rng.uniform(0, 2 * np.pi)
+    proj = xs * np.cos(a) + ys * np.sin(a)
+    cut = np.quantile(proj, 1.0 - frac)
+    out = mask.copy()
+    out[ys[proj > cut], xs[proj > cut]] = False
+    return out
+
+
+def clutter_crops(n: int, rng: np.random.Generator):
+    """Background-like crops: smooth random colour texture in a random blob mask.
+
+    -> crops (n, 224, 224, 3) uint8, masks (n, 224, 224) bool.
+    """
+    crops, masks = [], []
+    for _ in range(n):
+        tex = rng.normal(size=(CROP // 8, CROP // 8, 3)).astype(np.float32)
+        tex = cv2.resize(tex, (CROP, CROP), interpolation=cv2.INTER_CUBIC)
+        base = rng.uniform(40, 200, 3)
+        img = np.clip(base + tex * rng.uniform(5, 40), 0, 255).astype(np.uint8)
+        blob = cv2.GaussianBlur(rng.normal(size=(CROP, CROP)).astype(np.float32), (0, 0), 20)
+        yy, xx = np.mgrid[0:CROP, 0:CROP]
+        r = np.hypot(yy - CROP / 2, xx - CROP / 2) / (CROP / 2)
+        blob = blob / blob.std() - 2.0 * r**2
+        m = blob > np.quantile(blob, rng.uniform(0.5, 0.8))
+        bg = int(rng.integers(0, 256))
+        c, cm = crop_square(img, m, bg=bg)
+        crops.append(c)
+        masks.append(cm)
+    return np.stack(crops), np.stack(masks)

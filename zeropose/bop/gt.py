@@ -9,7 +9,7 @@ import numpy as np
 from zeropose.geometry.checks import check_shape
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class GtInstance:
     """One annotated object instance: ``cam_from_model`` (4, 4) float64 mm, visible fraction."""
 
@@ -33,7 +33,7 @@ class GtInstance:
         return self.cam_from_model[:3, 3]
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class ImageGt:
     """GT of one test image: intrinsics K (3, 3), image size, GT instances in file order."""
 

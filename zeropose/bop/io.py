@@ -46,7 +46,7 @@ CSV_HEADER = ["scene_id", "im_id", "obj_id", "score", "R", "t", "time"]
 TIME_TOLERANCE_S = 0.001
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)
 class PoseRow:
     """One pose estimate of a BOP19 results CSV.
 
@@ -80,6 +80,15 @@ class PoseRow:
             object.__setattr__(self, name, int(getattr(self, name)))
         object.__setattr__(self, "score", float(self.score))
         object.__setattr__(self, "time", float(self.time))
+
+    def _key(self) -> tuple:
+        return (self.scene_id, self.im_id, self.obj_id, self.score, self.R.tobytes(), self.t.tobytes(), self.time)
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, PoseRow) and self._key() == other._key()
+
+    def __hash__(self) -> int:
+        return hash(self._key())
 
     @property
     def cam_from_model(self) -> np.ndarray:

@@ -33,6 +33,7 @@ from zeropose.backends_report import (
     require_weights_file,
     set_offline_env,
     sha256_file,
+    torch_device,
 )
 from zeropose.discovery.base import Proposal
 from zeropose.errors import BackendLoadError
@@ -92,7 +93,7 @@ class FastSAMBackend:
         import_optional("torchvision", "fastsam")
         fastsam_mod = import_optional("ultralytics.models.fastsam", "fastsam")
         self._torch = torch
-        self._device = torch.device(device)
+        self._device = torch_device(torch, device, "fastsam")
 
         try:
             model = fastsam_mod.FastSAM(str(path))
@@ -106,10 +107,12 @@ class FastSAMBackend:
             ) from exc
         net = getattr(model, "model", None)
         names = getattr(net, "names", None) or {}
-        if not isinstance(net, torch.nn.Module) or model.task != "segment":
+        tasks = import_optional("ultralytics.nn.tasks", "fastsam")
+        if not isinstance(net, tasks.SegmentationModel):
             raise BackendLoadError(
                 setting=setting_name, path=path, expected=_EXPECTED,
-                problem=f"checkpoint is an ultralytics {model.task!r} model, not a segmentation model",
+                problem=f"checkpoint holds a {type(net).__name__} (ultralytics task {model.task!r}), "
+                f"not a segmentation model",
             )
         if len(names) != 1:
             raise BackendLoadError(

@@ -12,13 +12,20 @@ import numpy as np
 
 from zeropose.geometry.checks import check_shape
 
-_MAX_POINTS = 4096
+_MAX_POINTS = 4096  # hull vertices compared pairwise
+_MAX_HULL_INPUT = 20000  # points given to the hull (an even stride over larger sets)
 
 
 def _max_pairwise_distance(points: np.ndarray) -> float:
-    """Largest distance between two of points (N, 3) float64 (exact, via the convex hull)."""
+    """Largest distance between two of points (N, 3) float64, via the convex hull.
+
+    Exact up to N = 20,000 points with at most 4,096 hull vertices; larger sets are thinned by
+    an even stride first (a lower bound then, off by about the point spacing).
+    """
     if len(points) < 2:
         return 0.0
+    if len(points) > _MAX_HULL_INPUT:
+        points = points[np.linspace(0, len(points) - 1, _MAX_HULL_INPUT).astype(np.int64)]
     from scipy.spatial import ConvexHull
     from scipy.spatial.distance import pdist
 

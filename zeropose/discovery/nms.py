@@ -1,9 +1,8 @@
-"""Exact mask IoU (sparse, so cost follows mask overlap, not image size) and greedy mask NMS."""
+"""Exact mask IoU (packed bits, pairs culled by row extent) and greedy mask NMS."""
 
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
 
 
 def _as_masks(name: str, masks: np.ndarray) -> np.ndarray:
@@ -15,21 +14,32 @@ def _as_masks(name: str, masks: np.ndarray) -> np.ndarray:
     return masks
 
 
-def _to_sparse(masks: np.ndarray) -> sp.csr_matrix:
-    """(N, H, W) bool -> (N, H*W) CSR float32 of ones (one row per mask)."""
-    n = masks.shape[0]
-    flat = masks.reshape(n, -1)
-    rows, cols = np.nonzero(flat)
-    data = np.ones(len(rows), dtype=np.float32)
-    return sp.csr_matrix((data, (rows, cols)), shape=flat.shape)
+def _pack(masks: np.ndarray) -> np.ndarray:
+    """(N, H, W) bool -> (N, H, ceil(W / 64)) uint64 row bit-sets."""
+    n, h, w = masks.shape
+    wp = -(-w // 64) * 64
+    if wp != w:
+        masks = np.concatenate([masks, np.zeros((n, h, wp - w), dtype=bool)], axis=2)
+    return np.packbits(masks, axis=2).view(np.uint64)
+
+
+def _row_ranges(masks: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Per mask: first row, one past the last row (0, 0 when empty), and the pixel count."""
+    rows = masks.any(axis=2)  # (N, H)
+    has = rows.any(axis=1)
+    first = np.where(has, rows.argmax(axis=1), 0)
+    last = np.where(has, rows.shape[1] - rows[:, ::-1].argmax(axis=1), 0)
+    area = masks.reshape(masks.shape[0], -1).sum(axis=1)
+    return first, last, area
 
 
 def mask_iou(masks_a: np.ndarray, masks_b: np.ndarray) -> np.ndarray:
     """Exact pairwise IoU between two sets of masks.
 
     masks_a (A, H, W) bool, masks_b (B, H, W) bool (same H, W) -> (A, B) float64 IoU.
-    Two empty masks have IoU 0. The intersection counts come from a sparse product, so the
-    work grows with how much the masks overlap, not with A * B * H * W.
+    Two empty masks have IoU 0. Masks are packed to 64-bit row sets and only pairs whose row
+    ranges overlap are intersected, over the shared rows only, so the work grows with the
+    overlap of the masks' extents, not with A * B * H * W.
     """
     masks_a = _as_masks("masks_a", masks_a)
     masks_b = _as_masks("masks_b", masks_b)
@@ -38,16 +48,28 @@ def mask_iou(masks_a: np.ndarray, masks_b: np.ndarray) -> np.ndarray:
             f"masks_a and masks_b must share (H, W), got {tuple(masks_a.shape)} and {tuple(masks_b.shape)}"
         )
     n_a, n_b = masks_a.shape[0], masks_b.shape[0]
+    out = np.zeros((n_a, n_b), dtype=np.float64)
     if n_a == 0 or n_b == 0:
-        return np.zeros((n_a, n_b), dtype=np.float64)
-    sa = _to_sparse(masks_a)
-    sb = sa if masks_b is masks_a else _to_sparse(masks_b)
-    inter = (sa @ sb.T).toarray().astype(np.float64)
-    area_a = masks_a.reshape(n_a, -1).sum(axis=1).astype(np.float64)
-    area_b = masks_b.reshape(n_b, -1).sum(axis=1).astype(np.float64)
-    union = area_a[:, None] + area_b[None, :] - inter
-    out = np.zeros_like(inter)
-    np.divide(inter, union, out=out, where=union > 0)
+        return out
+    same = masks_b is masks_a
+    pa = _pack(masks_a)
+    pb = pa if same else _pack(masks_b)
+    y0a, y1a, area_a = _row_ranges(masks_a)
+    y0b, y1b, area_b = (y0a, y1a, area_a) if same else _row_ranges(masks_b)
+    for i in range(n_a):
+        if area_a[i] == 0:
+            continue
+        lo, hi = y0a[i], y1a[i]
+        cand = np.flatnonzero((y0b < hi) & (y1b > lo) & (area_b > 0))
+        if same:
+            cand = cand[cand >= i]
+        if len(cand) == 0:
+            continue
+        inter = np.bitwise_count(pb[cand, lo:hi] & pa[i, lo:hi][None]).sum(axis=(1, 2), dtype=np.int64)
+        union = area_a[i] + area_b[cand] - inter
+        out[i, cand] = inter / union
+        if same:
+            out[cand, i] = out[i, cand]
     return out
 
 

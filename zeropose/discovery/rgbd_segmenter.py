@@ -4,17 +4,23 @@ Pipeline (deterministic, CPU, no learned weights):
 
 1. back-project the depth (K given) and estimate per-pixel normals;
 2. fit the dominant support plane with a seeded RANSAC and remove its pixels (only when the
-   plane is large);
+   plane is large); large planes parallel to it (a table top above the floor) make a second
+   support hypothesis, and steps 3-5 run for each hypothesis;
 3. cut the remaining valid-depth pixels at depth discontinuities (a jump larger than
    ``max(jump_mm, jump_rel * z)`` between 4-neighbours), and optionally at normal
    discontinuities and at colour edges (Canny on a Lab image);
-4. connected components at several scales (each scale a different set of cuts), pixels cut
-   away re-grown into depth-compatible neighbours, small holes filled;
-5. the union over scales, near-duplicates removed, regions under ``min_area`` or over
+4. connected components at several scales (each scale a different set of cuts); pixels the
+   cuts took are given back to depth-compatible neighbours, and regions take adjacent pixels
+   without depth or on the plane where the colour continues (sensor shadows, the rim that
+   touches the table); small holes are filled;
+5. on the finest scale, a selective-search-style grouping merges adjacent, depth-continuous
+   regions by colour and proposes the merged regions too (objects that colour cuts split
+   into parts while depth alone joins them to a neighbour);
+6. the union of everything, near-duplicates removed, regions under ``min_area`` or over
    ``max_area_fraction`` of the image dropped.
 
-The union over scales proposes whole objects and their parts: it over-segments rather than
-misses; downstream association, mask NMS and scoring deduplicate. Each proposal's score is
+The union proposes whole objects and their parts: it over-segments rather than misses;
+downstream association, mask NMS and scoring deduplicate. Each proposal's score is
 the fraction of its outline that lies on "object-like" boundary (a depth jump, missing depth,
 the support plane or the image border) rather than on a colour or normal cut inside a
 surface: whole objects score near 1, parts of objects lower.
@@ -23,6 +29,7 @@ surface: whole objects score near 1, parts of objects lower.
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 
 import cv2
@@ -66,6 +73,11 @@ class RGBDSegmenterConfig:
     plane_min_fraction: float = 0.15
     plane_iterations: int = 256
     plane_sample: int = 4000
+    # further supports parallel to the dominant plane (a table over a floor, shelves); their
+    # removal is a second hypothesis, proposed in addition to the dominant-plane-only one
+    max_support_planes: int = 3
+    support_min_fraction: float = 0.05
+    support_max_tilt_deg: float = 10.0
     seed: int = 0
     # normals and colour
     depth_smooth_px: int = 5
@@ -81,8 +93,9 @@ class RGBDSegmenterConfig:
     fill_hole_px: int = 400
     dedupe_iou: float = 0.9
     # hierarchical grouping of the last scale's regions (0 disables)
-    merge_max_colour_dist: float = 25.0
+    merge_max_colour_dist: float = 15.0
     merge_emit_growth: float = 1.25
+    merge_min_part: int = 128
     merge_lightness_weight: float = 0.25
 
     def __post_init__(self) -> None:
@@ -92,6 +105,8 @@ class RGBDSegmenterConfig:
             raise ValueError(f"max_area_fraction must be in (0, 1], got {self.max_area_fraction}")
         if len(self.scales) == 0:
             raise ValueError("scales must hold at least one SegmentationScale")
+        if self.max_support_planes < 1:
+            raise ValueError(f"max_support_planes must be >= 1, got {self.max_support_planes}")
         if not 0.0 < self.dedupe_iou <= 1.0:
             raise ValueError(f"dedupe_iou must be in (0, 1], got {self.dedupe_iou}")
 
@@ -185,7 +200,7 @@ def fit_support_plane(
     offsets = np.sum(normals * tri[good, 0], axis=1)
 
     def tol(z: np.ndarray) -> np.ndarray:
-        return np.maximum(config.plane_tol_mm, config.plane_tol_rel * z)
+        return _plane_tol(config, z)
 
     dist = np.abs(sample @ normals.T - offsets[None, :])  # (S, H)
     counts = np.sum(dist < tol(sample[:, 2])[:, None], axis=0)
@@ -210,6 +225,63 @@ def fit_support_plane(
     if frac < config.plane_min_fraction:
         return none
     return PlaneFit(normal=normal.astype(np.float64), offset=float(offset), inlier_fraction=frac), mask
+
+
+def _plane_tol(config: RGBDSegmenterConfig, z: np.ndarray | float) -> np.ndarray:
+    return np.maximum(config.plane_tol_mm, config.plane_tol_rel * np.asarray(z))
+
+
+def fit_parallel_supports(
+    pts: np.ndarray, valid: np.ndarray, dominant: PlaneFit, taken: np.ndarray, config: RGBDSegmenterConfig
+) -> list[tuple[PlaneFit, np.ndarray]]:
+    """Further large planes roughly parallel to the dominant one (a table above the floor).
+
+    pts (H, W, 3) float32, valid (H, W) bool, taken (H, W) bool: pixels already on a plane.
+    A parallel plane is found by its height along the dominant normal (the mode of a
+    histogram), refined by least squares and kept if its tilt to the dominant plane is under
+    ``support_max_tilt_deg`` and it holds ``support_min_fraction`` of the valid pixels.
+    Returns up to ``max_support_planes - 1`` (plane, mask (H, W) bool) pairs.
+    """
+    out: list[tuple[PlaneFit, np.ndarray]] = []
+    n_valid = int(valid.sum())
+    taken = taken.copy()
+    n0 = dominant.normal.astype(np.float64)
+    cos_tilt = np.cos(np.deg2rad(config.support_max_tilt_deg))
+    for _ in range(config.max_support_planes - 1):
+        idx = np.flatnonzero((valid & ~taken).ravel())
+        if len(idx) < config.support_min_fraction * n_valid or len(idx) < 3:
+            break
+        p = pts.reshape(-1, 3)[idx[:: max(1, len(idx) // 50000)]].astype(np.float64)
+        height = p @ n0
+        tol = float(_plane_tol(config, np.median(p[:, 2])))
+        bin_w = tol / 2.0
+        n_bins = int(np.ceil((height.max() - height.min()) / bin_w)) + 1
+        if n_bins > 100000:
+            break
+        hist = np.bincount(((height - height.min()) / bin_w).astype(np.int64), minlength=n_bins)
+        window = np.convolve(hist, np.ones(4), mode="same")
+        centre = height.min() + (int(np.argmax(window)) + 0.5) * bin_w
+        normal, offset = n0, centre
+        for _ in range(2):
+            inl = np.abs(p @ normal - offset) < _plane_tol(config, p[:, 2])
+            if inl.sum() < 3:
+                break
+            q = p[inl]
+            c = q.mean(axis=0)
+            _, _, vt = np.linalg.svd(q - c, full_matrices=False)
+            cand = vt[2] if vt[2] @ n0 > 0 else -vt[2]
+            if cand @ n0 < cos_tilt:
+                break
+            normal, offset = cand, float(cand @ c)
+        n32 = normal.astype(np.float32)
+        dist = np.abs(pts[..., 0] * n32[0] + pts[..., 1] * n32[1] + pts[..., 2] * n32[2] - np.float32(offset))
+        mask = valid & ~taken & (dist < _plane_tol(config, pts[..., 2]))
+        frac = float(mask.sum()) / max(n_valid, 1)
+        if frac < config.support_min_fraction:
+            break
+        out.append((PlaneFit(normal=normal, offset=float(offset), inlier_fraction=frac), mask))
+        taken |= mask
+    return out
 
 
 # ----------------------------------------------------------------------------- cuts
@@ -336,6 +408,41 @@ def _grow(labels_p: np.ndarray, plan: _GrowPlan, iters: int) -> None:
         idx, nb, gap = idx[keep], nb[keep], gap[keep]
 
 
+@dataclass(frozen=True)
+class _SoftTake:
+    """Pixels without depth or on a plane that join the region of their nearest foreground
+    pixel: rows/cols (T,) of the pixels and src_rows/src_cols (T,) of that foreground pixel."""
+
+    rows: np.ndarray
+    cols: np.ndarray
+    src_rows: np.ndarray
+    src_cols: np.ndarray
+
+
+def _soft_take(fg: np.ndarray, soft: np.ndarray, colour: np.ndarray, max_px: float, max_gap: float) -> _SoftTake:
+    """fg, soft (H, W) bool; colour (H, W, C) float32. A soft pixel within ``max_px`` of the
+    foreground joins the region of its nearest foreground pixel when their colours differ by
+    at most ``max_gap`` (shadows of the depth sensor and the rim on the table take their
+    object's label; a neighbouring surface of another colour does not)."""
+    h, w = fg.shape
+    empty = np.zeros(0, dtype=np.int64)
+    if not fg.any() or not soft.any():
+        return _SoftTake(empty, empty, empty, empty)
+    dist, lbl = cv2.distanceTransformWithLabels(
+        (~fg).astype(np.uint8), cv2.DIST_L2, 5, labelType=cv2.DIST_LABEL_PIXEL
+    )
+    fg_flat = np.flatnonzero(fg.ravel())
+    lut = np.zeros(int(lbl.max()) + 1, dtype=np.int64)
+    lut[lbl.ravel()[fg_flat]] = fg_flat
+    cand = np.flatnonzero((soft & (dist <= max_px)).ravel())
+    src = lut[lbl.ravel()[cand]]
+    col = colour.reshape(h * w, -1)
+    gap = np.linalg.norm(col[cand] - col[src], axis=1)
+    ok = gap <= max_gap
+    cand, src = cand[ok], src[ok]
+    return _SoftTake(cand // w, cand % w, src // w, src % w)
+
+
 def _fill_small_holes(crop: np.ndarray, max_hole: int) -> np.ndarray:
     """Fill enclosed holes of at most ``max_hole`` pixels in a (h, w) bool crop."""
     if max_hole <= 0:
@@ -356,19 +463,12 @@ def _fill_small_holes(crop: np.ndarray, max_hole: int) -> np.ndarray:
 
 @dataclass(frozen=True)
 class _Region:
-    """A region as a crop: top-left (y0, x0), crop (h, w) bool, flat pixel indices, score."""
+    """A region as a crop: top-left (y0, x0), crop (h, w) bool, score."""
 
     y0: int
     x0: int
     crop: np.ndarray
-    flat: np.ndarray
     score: float
-
-    def full_mask(self, shape: tuple[int, int]) -> np.ndarray:
-        mask = np.zeros(shape, dtype=bool)
-        h, w = self.crop.shape
-        mask[self.y0 : self.y0 + h, self.x0 : self.x0 + w] = self.crop
-        return mask
 
 
 def _make_region(
@@ -384,9 +484,7 @@ def _make_region(
     inner = cv2.erode(crop.astype(np.uint8), _KERNEL3, borderType=cv2.BORDER_CONSTANT, borderValue=0) > 0
     rim = crop & ~inner
     score = float(object_boundary[y0 : y0 + ch, x0 : x0 + cw][rim].mean()) if rim.any() else 1.0
-    cy, cx = np.nonzero(crop)
-    flat = ((cy + y0) * w + (cx + x0)).astype(np.int64)
-    return _Region(y0=y0, x0=x0, crop=crop, flat=flat, score=score)
+    return _Region(y0=y0, x0=x0, crop=crop, score=score)
 
 
 _KERNEL3 = np.ones((3, 3), np.uint8)
@@ -397,18 +495,32 @@ def _regions_from_labels(
     n: int,
     object_boundary: np.ndarray,
     config: RGBDSegmenterConfig,
+    seen: dict | None = None,
+    slices: list | None = None,
 ) -> list[_Region]:
+    """One region per label of labels (H, W) int32 (n labels, 0 = none) within the area bounds.
+
+    ``seen`` (shared across calls) skips labels identical to one already made: the same
+    object often comes out of several scales unchanged.
+    """
     h, w = labels.shape
     max_area = config.max_area_fraction * h * w
     counts = np.bincount(labels.ravel(), minlength=n)
     out: list[_Region] = []
-    slices = _label_slices(labels, n)
+    slices = _label_slices(labels, n) if slices is None else slices
     for lab in range(1, n):
         if counts[lab] < config.min_area or counts[lab] > max_area or slices[lab] is None:
             continue
         y0, y1, x0, x1 = slices[lab]
         y0p, x0p, y1p, x1p = max(y0 - 1, 0), max(x0 - 1, 0), min(y1 + 1, h), min(x1 + 1, w)
-        region = _make_region(labels[y0p:y1p, x0p:x1p] == lab, y0p, x0p, object_boundary, config)
+        crop = labels[y0p:y1p, x0p:x1p] == lab
+        if seen is not None:
+            key = (y0p, x0p, y1p, x1p, int(counts[lab]))
+            same = seen.setdefault(key, [])
+            if any(np.array_equal(crop, c) for c in same):
+                continue
+            same.append(crop)
+        region = _make_region(crop, y0p, x0p, object_boundary, config)
         if region is not None:
             out.append(region)
     return out
@@ -422,13 +534,15 @@ def _merge_regions(
     max_gap: np.ndarray,
     object_boundary: np.ndarray,
     config: RGBDSegmenterConfig,
+    slices: list | None = None,
 ) -> list[_Region]:
     """Greedy hierarchical grouping of the regions of one label image (selective-search style).
 
     labels (H, W) int32 with n labels (0 = none), colour (H, W, C) float32 features, depth and
     max_gap (H, W) float32. Adjacent regions whose shared border is depth-continuous merge in
-    order of colour distance of their means (up to ``merge_max_colour_dist``); each merged
-    region is emitted when it has grown by ``merge_emit_growth`` since it was last emitted.
+    order of colour distance of their means (up to ``merge_max_colour_dist``); a merge of two
+    parts of at least ``merge_min_part`` pixels each is emitted when the region has grown by
+    ``merge_emit_growth`` since it was last emitted.
     This recovers objects that colour or normal cuts split into parts but depth alone cannot
     separate from a neighbour.
     """
@@ -460,7 +574,7 @@ def _merge_regions(
     if len(pairs) == 0:
         return []
 
-    slices = _label_slices(labels, n)
+    slices = _label_slices(labels, n) if slices is None else slices
     neighbours: dict[int, set[int]] = {}
     for key in pairs.tolist():
         a, b = divmod(key, n)
@@ -469,12 +583,14 @@ def _merge_regions(
     members = {r: [r] for r in neighbours}
     bbox = {r: list(slices[r]) for r in neighbours}
     area = {r: counts[r] for r in neighbours}
-    feat = {r: sums[r] for r in neighbours}
+    sums_l = sums.tolist()
+    feat = {r: sums_l[r] for r in neighbours}  # per-channel sums (python floats: fast scalars)
+    mean = {r: [v / area[r] for v in feat[r]] for r in neighbours}
     emitted = {r: area[r] for r in neighbours}  # the single labels are proposed by the scale itself
     version = {r: 0 for r in neighbours}
 
     def dist(a: int, b: int) -> float:
-        return float(np.linalg.norm(feat[a] / area[a] - feat[b] / area[b]))
+        return math.sqrt(sum((x - y) * (x - y) for x, y in zip(mean[a], mean[b])))
 
     heap = []
     for key in pairs.tolist():
@@ -490,12 +606,15 @@ def _merge_regions(
         if version.get(a) != va or version.get(b) != vb:
             continue  # stale: one side has merged since
         # merge b into a
+        significant = min(area[a], area[b]) >= config.merge_min_part
         members[a].extend(members.pop(b))
         ba, bb = bbox[a], bbox.pop(b)
         bbox[a] = [min(ba[0], bb[0]), max(ba[1], bb[1]), min(ba[2], bb[2]), max(ba[3], bb[3])]
         area[a] += area.pop(b)
-        feat[a] = feat[a] + feat.pop(b)
-        emitted[a] = min(emitted[a], emitted.pop(b))
+        feat[a] = [x + y for x, y in zip(feat[a], feat.pop(b))]
+        mean[a] = [v / area[a] for v in feat[a]]
+        del mean[b]
+        emitted[a] = max(emitted[a], emitted.pop(b))
         del version[b]
         version[a] += 1
         nb = (neighbours[a] | neighbours.pop(b)) - {a, b}
@@ -506,7 +625,7 @@ def _merge_regions(
             if area[a] + area[c] <= max_area:
                 lo, hi = (a, c) if a < c else (c, a)
                 heapq.heappush(heap, (dist(a, c), lo, hi, version[lo], version[hi]))
-        if area[a] >= config.min_area and area[a] >= config.merge_emit_growth * emitted[a]:
+        if significant and area[a] >= config.min_area and area[a] >= config.merge_emit_growth * emitted[a]:
             emitted[a] = area[a]
             y0, y1, x0, x1 = bbox[a]
             y0, x0, y1, x1 = max(y0 - 1, 0), max(x0 - 1, 0), min(y1 + 1, h), min(x1 + 1, w)
@@ -529,26 +648,41 @@ def _label_slices(labels: np.ndarray, n: int) -> list[tuple[int, int, int, int] 
     return out
 
 
-def _dedupe(regions: list[_Region], n_pixels: int, iou_thr: float) -> list[_Region]:
-    """Drop regions with IoU >= iou_thr with a kept one (higher score first, then order)."""
-    if len(regions) <= 1:
-        return regions
-    import scipy.sparse as sp
+def _dedupe(regions: list[_Region], iou_thr: float) -> list[_Region]:
+    """Drop regions with IoU >= iou_thr with a kept one (higher score first, then order).
 
-    rows = np.concatenate([np.full(len(r.flat), i, dtype=np.int64) for i, r in enumerate(regions)])
-    cols = np.concatenate([r.flat for r in regions])
-    mat = sp.csr_matrix((np.ones(len(rows), np.float32), (rows, cols)), shape=(len(regions), n_pixels))
-    inter = (mat @ mat.T).toarray()
-    area = np.array([len(r.flat) for r in regions], dtype=np.float64)
-    iou = inter / (area[:, None] + area[None, :] - inter)
-    order = sorted(range(len(regions)), key=lambda i: (-regions[i].score, i))
-    dropped = np.zeros(len(regions), dtype=bool)
+    Exact IoU, computed only for pairs that can reach the threshold: IoU >= t needs
+    min(area) >= t * max(area) and a bounding-box intersection of at least t * max(area).
+    """
+    m = len(regions)
+    if m <= 1:
+        return regions
+    area = np.array([int(r.crop.sum()) for r in regions], dtype=np.float64)
+    box = np.array([(r.y0, r.x0, r.y0 + r.crop.shape[0], r.x0 + r.crop.shape[1]) for r in regions])
+    big = np.maximum(area[:, None], area[None, :])
+    small = np.minimum(area[:, None], area[None, :])
+    iy = np.clip(np.minimum(box[:, None, 2], box[None, :, 2]) - np.maximum(box[:, None, 0], box[None, :, 0]), 0, None)
+    ix = np.clip(np.minimum(box[:, None, 3], box[None, :, 3]) - np.maximum(box[:, None, 1], box[None, :, 1]), 0, None)
+    cand = (small >= iou_thr * big) & (iy * ix >= iou_thr * big)
+    cand = np.triu(cand, k=1)
+    dup = np.zeros((m, m), dtype=bool)
+    for i, j in zip(*np.nonzero(cand)):
+        y0, x0 = max(box[i, 0], box[j, 0]), max(box[i, 1], box[j, 1])
+        y1, x1 = min(box[i, 2], box[j, 2]), min(box[i, 3], box[j, 3])
+        ri, rj = regions[i], regions[j]
+        a = ri.crop[y0 - ri.y0 : y1 - ri.y0, x0 - ri.x0 : x1 - ri.x0]
+        b = rj.crop[y0 - rj.y0 : y1 - rj.y0, x0 - rj.x0 : x1 - rj.x0]
+        inter = float(np.count_nonzero(a & b))
+        if inter / (area[i] + area[j] - inter) >= iou_thr:
+            dup[i, j] = dup[j, i] = True
+    order = sorted(range(m), key=lambda k: (-regions[k].score, k))
+    dropped = np.zeros(m, dtype=bool)
     keep: list[int] = []
     for i in order:
         if dropped[i]:
             continue
         keep.append(i)
-        dropped |= iou[i] >= iou_thr
+        dropped |= dup[i]
     keep.sort()
     return [regions[i] for i in keep]
 
@@ -588,17 +722,25 @@ class RGBDSegmenter:
         rgb = check_shape("rgb", rgb, (h, w, 3))
         if rgb.dtype != np.uint8:
             raise ValueError(f"rgb must be uint8, got {rgb.dtype}")
+        rgb = np.ascontiguousarray(rgb)
         K = check_shape("K", K, (3, 3)).astype(np.float64)
+        if not np.all(np.isfinite(K)) or K[0, 0] <= 0 or K[1, 1] <= 0:
+            raise ValueError(f"K must be finite with fx, fy > 0, got {K.tolist()}")
         valid = np.isfinite(depth) & (depth > 0) & (depth < cfg.max_depth_mm)
         depth = np.where(valid, depth, 0).astype(np.float32)
         if not np.any(valid):
             return []
 
         pts = _point_map(depth, K)
-        plane_mask = np.zeros_like(valid)
+        # support hypotheses: the dominant plane alone, and with its parallel supports
+        hypotheses = [np.zeros_like(valid)]
         if cfg.remove_plane:
-            _, plane_mask = fit_support_plane(pts, valid, cfg)
-        fg = valid & ~plane_mask
+            dominant, plane_mask = fit_support_plane(pts, valid, cfg)
+            hypotheses = [plane_mask]
+            if dominant is not None and cfg.max_support_planes > 1:
+                more = fit_parallel_supports(pts, valid, dominant, plane_mask, cfg)
+                if more:
+                    hypotheses.append(plane_mask | np.logical_or.reduce([m for _, m in more]))
 
         need_normals = any(s.normal_edges for s in cfg.scales)
         need_colour = any(s.colour_edges for s in cfg.scales)
@@ -609,51 +751,56 @@ class RGBDSegmenter:
             normal_cut = _normal_cuts(normals, n_ok, cfg.normal_edge_deg)
         if need_colour:
             colour_cut = _colour_cuts(rgb, cfg)
-        lab_img = None
+        lab_img = _lab_image(rgb, cfg) if cfg.soft_grow_px > 0 else None
+        feats = _merge_features(rgb, cfg) if cfg.merge_max_colour_dist > 0 else None
         depth_p = _pad(depth)
-        fg_p = _pad(fg)
-        soft_plan = None
-        if cfg.soft_grow_px > 0:
-            # pixels without depth or on the plane, within soft_grow_px of the foreground, that
-            # a region may take when their colour continues the region's
-            k = 2 * cfg.soft_grow_px + 1
-            near_fg = cv2.dilate(fg.astype(np.uint8), cv2.getStructuringElement(cv2.MORPH_RECT, (k, k))) > 0
-            soft = near_fg & (~valid | plane_mask)
-            lab_img = _lab_image(rgb, cfg)
-            soft_plan = _grow_plan(_pad(soft), _pad(lab_img), cfg.soft_colour_tol)
-
-        regions: list[_Region] = []
-        cache: dict[tuple[float, float], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-        ring = np.ones((5, 5), np.uint8)
+        jumps: dict[tuple[float, float], tuple[np.ndarray, np.ndarray]] = {}
         for scale in cfg.scales:
             key = (scale.jump_mm, scale.jump_rel)
-            if key not in cache:
-                depth_cut = _depth_cuts(depth, valid, scale)
-                # "object-like" boundary: near a depth jump, no depth, the plane, the image border
-                boundary = (depth_cut | ~valid | plane_mask).astype(np.uint8)
-                boundary = cv2.dilate(boundary, ring, borderType=cv2.BORDER_CONSTANT, borderValue=1) > 0
-                max_gap_p = _pad(np.maximum(scale.jump_mm, scale.jump_rel * depth))
-                cache[key] = (depth_cut, boundary, max_gap_p)
-            depth_cut, boundary, max_gap_p = cache[key]
+            if key not in jumps:
+                jumps[key] = (_depth_cuts(depth, valid, scale), _pad(np.maximum(scale.jump_mm, scale.jump_rel * depth)))
 
-            cut = depth_cut.copy()
-            if scale.normal_edges and normal_cut is not None:
-                cut |= normal_cut
-            if scale.colour_edges and colour_cut is not None:
-                cut |= colour_cut
-            keep_p = _pad(fg & ~cut)
-            n, labels_p = cv2.connectedComponents(keep_p.astype(np.uint8), connectivity=4, ltype=cv2.CV_32S)
-            # give back the pixels the cuts took (to depth-compatible neighbours only), then let
-            # regions take adjacent colour-continuing pixels without depth or on the plane
-            _grow(labels_p, _grow_plan(fg_p & (labels_p == 0), depth_p, max_gap_p), cfg.regrow_iters)
-            if soft_plan is not None:
-                _grow(labels_p, soft_plan, cfg.soft_grow_px)
-            labels = labels_p[1:-1, 1:-1]
-            regions.extend(_regions_from_labels(labels, n, boundary, cfg))
-            if scale is cfg.scales[-1] and cfg.merge_max_colour_dist > 0:
-                feats = _merge_features(rgb, cfg)
-                max_gap = max_gap_p[1:-1, 1:-1]
-                regions.extend(_merge_regions(labels, n, feats, depth, max_gap, boundary, cfg))
+        regions: list[_Region] = []
+        seen: dict = {}
+        ring = np.ones((5, 5), np.uint8)
+        for plane_mask in hypotheses:
+            fg = valid & ~plane_mask
+            fg_p = _pad(fg)
+            take = None
+            if cfg.soft_grow_px > 0:
+                take = _soft_take(fg, ~valid | plane_mask, lab_img, cfg.soft_grow_px, cfg.soft_colour_tol)
+            boundaries: dict[tuple[float, float], np.ndarray] = {}
+            for i_scale, scale in enumerate(cfg.scales):
+                key = (scale.jump_mm, scale.jump_rel)
+                depth_cut, max_gap_p = jumps[key]
+                if key not in boundaries:
+                    # "object-like" boundary: near a depth jump, no depth, a plane, the image border
+                    boundary = (depth_cut | ~valid | plane_mask).astype(np.uint8)
+                    boundary = cv2.dilate(boundary, ring, borderType=cv2.BORDER_CONSTANT, borderValue=1) > 0
+                    boundaries[key] = boundary
+                boundary = boundaries[key]
+                cut = depth_cut.copy()
+                if scale.normal_edges and normal_cut is not None:
+                    cut |= normal_cut
+                if scale.colour_edges and colour_cut is not None:
+                    cut |= colour_cut
+                keep_p = _pad(fg & ~cut)
+                n, labels_p = cv2.connectedComponents(keep_p.astype(np.uint8), connectivity=4, ltype=cv2.CV_32S)
+                # give back the pixels the cuts took (to depth-compatible neighbours only), then
+                # let regions take nearby same-coloured pixels without depth or on a plane
+                _grow(labels_p, _grow_plan(fg_p & (labels_p == 0), depth_p, max_gap_p), cfg.regrow_iters)
+                labels = labels_p[1:-1, 1:-1]
+                if take is not None and len(take.rows):
+                    labels[take.rows, take.cols] = labels[take.src_rows, take.src_cols]
+                slices = _label_slices(labels, n)
+                regions.extend(_regions_from_labels(labels, n, boundary, cfg, seen, slices))
+                if i_scale == len(cfg.scales) - 1 and feats is not None:
+                    max_gap = max_gap_p[1:-1, 1:-1]
+                    regions.extend(_merge_regions(labels, n, feats, depth, max_gap, boundary, cfg, slices))
 
-        regions = _dedupe(regions, h * w, cfg.dedupe_iou)
-        return [Proposal(mask=r.full_mask((h, w)), score=r.score) for r in regions]
+        regions = _dedupe(regions, cfg.dedupe_iou)
+        masks = np.zeros((len(regions), h, w), dtype=bool)
+        for mask, r in zip(masks, regions):
+            ch, cw = r.crop.shape
+            mask[r.y0 : r.y0 + ch, r.x0 : r.x0 + cw] = r.crop
+        return [Proposal(mask=mask, score=r.score) for mask, r in zip(masks, regions)]

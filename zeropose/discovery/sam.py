@@ -24,6 +24,7 @@ from zeropose.backends_report import (
     require_weights_file,
     set_offline_env,
     sha256_file,
+    torch_device,
 )
 from zeropose.discovery.base import Proposal
 from zeropose.errors import BackendLoadError
@@ -138,7 +139,7 @@ class SAMBackend:
             )
         torch = import_optional("torch", "sam")
         amg = import_optional("segment_anything.automatic_mask_generator", "sam")
-        self._device = torch.device(device)
+        self._device = torch_device(torch, device, "sam")
         self._sam = sam.eval().requires_grad_(False).to(self._device)
         self._generator = amg.SamAutomaticMaskGenerator(
             self._sam,

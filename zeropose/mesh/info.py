@@ -50,14 +50,17 @@ class ModelInfo:
         object.__setattr__(self, "center", _frozen(check_shape("center", self.center, (3,)), (3,)))
         object.__setattr__(self, "min", _frozen(check_shape("min", self.min, (3,)), (3,)))
         object.__setattr__(self, "size", _frozen(check_shape("size", self.size, (3,)), (3,)))
-        disc = tuple(_frozen(check_shape("symmetry", T, (4, 4)), (4, 4)) for T in self.symmetries_discrete)
+        disc = tuple(
+            _frozen(check_shape("symmetry", T, (4, 4)), (4, 4)) for T in self.symmetries_discrete
+        )
         cont = []
         for s in self.symmetries_continuous:
             axis = check_shape("axis", s["axis"], (3,)).astype(np.float64)
             n = float(np.linalg.norm(axis))
             if n == 0.0:
                 raise ValueError("a continuous symmetry axis must be non-zero")
-            cont.append({"axis": _frozen(axis / n, (3,)), "offset": _frozen(check_shape("offset", s["offset"], (3,)), (3,))})
+            offset = _frozen(check_shape("offset", s["offset"], (3,)), (3,))
+            cont.append({"axis": _frozen(axis / n, (3,)), "offset": offset})
         object.__setattr__(self, "symmetries_discrete", disc)
         object.__setattr__(self, "symmetries_continuous", tuple(cont))
 
@@ -68,7 +71,9 @@ class ModelInfo:
 
     def with_symmetries(self, discrete: tuple = (), continuous: tuple = ()) -> "ModelInfo":
         """A copy with the given symmetries (same types as the fields)."""
-        return ModelInfo(self.diameter, self.center, self.radius, self.min, self.size, tuple(discrete), tuple(continuous))
+        return ModelInfo(
+            self.diameter, self.center, self.radius, self.min, self.size, tuple(discrete), tuple(continuous)
+        )
 
     def to_bop(self) -> dict:
         """A BOP ``models_info.json`` entry: diameter, min_*, size_*, and symmetries_* when present.
@@ -115,11 +120,14 @@ class ModelInfo:
     __hash__ = None  # type: ignore[assignment]
 
 
-def compute_model_info(vertices: np.ndarray, *, discrete: tuple = (), continuous: tuple = ()) -> ModelInfo:
+def compute_model_info(
+    vertices: np.ndarray, *, discrete: tuple = (), continuous: tuple = (), diameter: float | None = None
+) -> ModelInfo:
     """ModelInfo of a vertex set.
 
     vertices: (N, 3) float, mm, finite, N >= 1.
     discrete, continuous: symmetries to attach (see ``ModelInfo``).
+    diameter: the exact diameter of ``vertices`` if already computed (else it is computed).
     """
     v = check_finite("vertices", check_shape("vertices", vertices, (None, 3))).astype(np.float64)
     if len(v) == 0:
@@ -128,7 +136,7 @@ def compute_model_info(vertices: np.ndarray, *, discrete: tuple = (), continuous
     center = 0.5 * (lo + hi)
     radius = float(np.sqrt(np.max(np.einsum("ij,ij->i", v - center, v - center))))
     return ModelInfo(
-        diameter=max_pairwise_distance(v),
+        diameter=max_pairwise_distance(v) if diameter is None else float(diameter),
         center=center,
         radius=radius,
         min=lo,

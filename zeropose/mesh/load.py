@@ -121,8 +121,9 @@ def load_mesh(
         mesh, notes = decimate_mesh(mesh, budget)
         warnings.extend(notes)
         check_nondegenerate(np.asarray(mesh.vertices), np.asarray(mesh.faces))
+        diameter = None  # the vertices changed
 
-    info = compute_model_info(np.asarray(mesh.vertices))
+    info = compute_model_info(np.asarray(mesh.vertices), diameter=diameter)
     if detect_symmetry:
         discrete, continuous = detect_symmetries(mesh, symmetry_config, diameter=info.diameter)
         info = info.with_symmetries(discrete, continuous)

@@ -135,7 +135,9 @@ def _angle(R: np.ndarray) -> float:
     return float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
 
 
-def detect_symmetries(mesh, config: SymmetryConfig | None = None, *, diameter: float | None = None) -> tuple[tuple, tuple]:
+def detect_symmetries(
+    mesh, config: SymmetryConfig | None = None, *, diameter: float | None = None
+) -> tuple[tuple, tuple]:
     """Detect rigid symmetries of a triangle mesh (mm, its own frame).
 
     mesh: trimesh.Trimesh (vertices (V, 3) float, faces (F, 3) int) with non-zero area.
@@ -149,7 +151,9 @@ def detect_symmetries(mesh, config: SymmetryConfig | None = None, *, diameter: f
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
     faces = np.asarray(mesh.faces, dtype=np.int64)
     if vertices.ndim != 2 or vertices.shape[1] != 3 or faces.ndim != 2 or faces.shape[1] != 3:
-        raise ValueError(f"mesh must have (V, 3) vertices and (F, 3) faces, got {vertices.shape} and {faces.shape}")
+        raise ValueError(
+            f"mesh must have (V, 3) vertices and (F, 3) faces, got {vertices.shape} and {faces.shape}"
+        )
     scale = float(diameter) if diameter else float(np.linalg.norm(vertices.max(0) - vertices.min(0)))
     _, center, second = surface_moments(vertices, faces)
     center = center.copy()

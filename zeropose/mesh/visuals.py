@@ -40,7 +40,8 @@ def normalize_visual(mesh) -> tuple[object, list[str], bool]:
     """Replace a texture visual that has no usable image by the material's uniform colour.
 
     mesh: trimesh.Trimesh (modified in place and returned).
-    Returns (mesh, warnings, dropped) where ``dropped`` says a texture was replaced.
+    Returns (mesh, warnings, dropped): ``dropped`` says UV-mapped texture was replaced (its
+    image missing); a material without UVs just becomes its colour, without a warning.
     """
     import trimesh
 
@@ -60,9 +61,10 @@ def normalize_visual(mesh) -> tuple[object, list[str], bool]:
         mesh.visual = trimesh.visual.ColorVisuals(mesh)
     else:
         mesh.visual = trimesh.visual.ColorVisuals(mesh, vertex_colors=np.tile(color, (len(mesh.vertices), 1)))
-    had_uv = getattr(visual, "uv", None) is not None
-    why = "its texture image is missing or unreadable" if had_uv else "it has a material but no UVs"
-    return mesh, [f"texture dropped: {why}; the model is loaded with a uniform colour"], True
+    if getattr(visual, "uv", None) is None:  # a plain material colour (e.g. glTF/STEP parts)
+        return mesh, [], False
+    note = "texture dropped: its image is missing or unreadable; the part gets its material's uniform colour"
+    return mesh, [note], True
 
 
 def _vertex_rgba(mesh) -> np.ndarray | None:

@@ -13,7 +13,10 @@ class PipelineConfig:
     """Knobs of Discovery -> Orientation -> Registration.
 
     score_threshold: minimum image-level cosine for a proposal to get an object id.
-    nms_iou: mask NMS threshold (the paper: 0.25). top_k: candidate viewpoints per instance.
+    nms_iou: mask NMS threshold (the paper: 0.25). suppress_parts: beyond the paper, a proposal
+      lying more than this fraction inside a better-scored one is dropped as a part (1 = off).
+    pose_nms_frac: two instances of one object whose posed centres are closer than this x
+      diameter are one object; the one with the better score x depth fit stays (0 = off). top_k: candidate viewpoints per instance.
     gate_3d / gate_tolerance: reject an id whose diameter (x (1 + tolerance)) cannot hold the
       proposal's lifted points. viewpoint_filtering: register against the top-k templates'
       partial clouds (True, the paper) or the whole model cloud (ablation).
@@ -27,6 +30,8 @@ class PipelineConfig:
     proposal_backend: str = "rgbd"
     score_threshold: float = 0.5
     nms_iou: float = 0.25
+    suppress_parts: float = 0.7
+    pose_nms_frac: float = 0.3
     top_k: int = 5
     max_instances: int = 50
     max_proposals: int = 400

@@ -11,6 +11,7 @@ import numpy as np
 
 from zeropose.discovery.association import associate
 from zeropose.discovery.base import Proposal
+from zeropose.discovery.containment import suppress_contained
 from zeropose.discovery.gate import fits_in_diameter
 from zeropose.discovery.nms import mask_nms
 from zeropose.geometry.camera import backproject
@@ -128,7 +129,11 @@ class Estimator:
                 break
         if not cands:
             return [], emb, len(proposals)
-        keep = mask_nms(np.stack([c.mask for c in cands]), np.array([c.score for c in cands]), cfg.nms_iou)
+        stack = np.stack([c.mask for c in cands])
+        scores = np.array([c.score for c in cands])
+        keep = mask_nms(stack, scores, cfg.nms_iou)
+        if cfg.suppress_parts < 1.0:
+            keep = keep[suppress_contained(stack[keep], scores[keep], cfg.suppress_parts)]
         return [cands[k] for k in keep], emb, len(proposals)
 
     def _full_model_embedding(self, ts: Any, cfg: PipelineConfig):
@@ -231,6 +236,7 @@ class Estimator:
             instances.append(
                 Instance(ts.object_id, score, c.mask, bbox, pose, discovery_score=disc_score, patch_score=sp_best, visibility=vis)
             )
+        instances = _dedup_poses(instances, {ts.object_id: ts for ts in sets}, cfg.pose_nms_frac)
         t_reg = time.perf_counter() - t2
         total = time.perf_counter() - t_start
         timings = StageTimings(
@@ -273,6 +279,35 @@ class Estimator:
             template_index=cand_idx[res.best_index] if cfg.viewpoint_filtering else int(k_idx[0]),
             viewpoint_candidates=tuple(int(k) for k in k_idx),
         )
+
+
+def _dedup_poses(instances: list[Instance], by_id: dict, frac: float) -> list[Instance]:
+    """Keep one instance per physical object: of two instances of the same object whose
+    model centres land within ``frac`` x diameter, keep the better one (score x fit)."""
+    if frac <= 0:
+        return instances
+
+    def quality(inst: Instance) -> float:
+        return inst.score * (inst.pose.depth_fit if inst.pose is not None else 0.0)
+
+    kept: list[Instance] = []
+    for inst in sorted(instances, key=quality, reverse=True):
+        if inst.pose is not None:
+            ts = by_id[inst.object_id]
+            c = inst.pose.cam_from_model[:3, :3] @ ts.info.center + inst.pose.cam_from_model[:3, 3]
+            clash = False
+            for k in kept:
+                if k.object_id != inst.object_id or k.pose is None:
+                    continue
+                ck = k.pose.cam_from_model[:3, :3] @ ts.info.center + k.pose.cam_from_model[:3, 3]
+                if np.linalg.norm(c - ck) < frac * ts.diameter:
+                    clash = True
+                    break
+            if clash:
+                continue
+        kept.append(inst)
+    kept.sort(key=lambda i: -i.score)
+    return kept
 
 
 def model_points_in_camera(pose: PoseEstimate, ts: Any) -> np.ndarray:

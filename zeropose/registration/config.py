@@ -30,12 +30,19 @@ class RegistrationConfig:
     meanshift: bool = True
     meanshift_bandwidth: float = 1.0
     meanshift_keep_factor: float = 2.0  # keep points within factor * bandwidth of the mode
+    density_filter: bool = True  # then drop isolated points (see registration.density)
+    density_radius_factor: float = 2.0  # neighbour radius = factor * fine_voxel
+    density_min_fraction: float = 0.1  # keep points with >= fraction * median neighbour count
     # --- coarse: FPFH correspondences + RANSAC ---
     ransac_iterations: int = 2000
     ransac_confidence: float = 0.999
     ransac_distance_factor: float = 1.5  # inlier threshold = factor * coarse_voxel
     ransac_edge_ratio: float = 0.9  # edge-length similarity needed for a minimal sample
     ransac_batch: int = 256
+    ransac_score: Literal["overlap", "correspondences"] = "overlap"  # how samples are ranked
+    ransac_probe_points: int = 200  # candidate points posed to measure a sample's overlap
+    ransac_alternatives: int = 15  # runner-up RANSAC hypotheses re-ranked by geometric overlap
+    hypotheses_per_candidate: int = 2  # best-overlap RANSAC hypotheses refined per candidate
     # --- fine: feature-weighted matching around the coarse pose ---
     fine_iterations: int = 6
     fine_radius_factor: float = 2.0  # first search radius = factor * coarse_voxel, then halved
@@ -65,6 +72,8 @@ class RegistrationConfig:
             raise ValueError(f"ransac_confidence must be in (0, 1), got {self.ransac_confidence}")
         if self.icp_method not in ("point_to_plane", "point_to_point"):
             raise ValueError(f"icp_method must be point_to_plane or point_to_point, got {self.icp_method!r}")
+        if self.ransac_score not in ("overlap", "correspondences"):
+            raise ValueError(f"ransac_score must be overlap or correspondences, got {self.ransac_score!r}")
         if self.icp_target not in ("best", "union"):
             raise ValueError(f"icp_target must be best or union, got {self.icp_target!r}")
         if self.min_scene_points < 3:

@@ -44,15 +44,20 @@ def meanshift_inliers(
     max_data: int = 1024,
     max_iter: int = 50,
     seed: int = 0,
+    merge_fraction: float = 0.9,
 ) -> np.ndarray:
     """Mask (N,) bool of the points in the most supported mean-shift cluster.
 
     ``points`` (N, 3) float. Modes are found by flat-kernel mean shift (``bandwidth``, same
     units as the points) from up to ``max_seeds`` seeds over up to ``max_data`` points (seeded
     subsamples, so the cost is bounded whatever N); modes closer than ``bandwidth`` merge, the
-    stronger one winning. A point is kept when its nearest mode is the strongest one and it lies
-    within ``keep_radius`` of it (default ``2 * bandwidth``: with bandwidth r_O, the object's
-    diameter). Deterministic for a given ``seed``.
+    stronger one winning; each point joins the cluster of its nearest mode. The strongest
+    cluster is kept, together with every other cluster lying (for at least ``merge_fraction``
+    of its points) within ``keep_radius`` of the strongest mode, since an elongated or L-shaped
+    object can split into several modes; of those, the points within ``keep_radius`` of the
+    strongest mode are kept. ``keep_radius`` defaults to ``2 * bandwidth`` (with bandwidth
+    r_O: the object's diameter, the farthest an object point can lie from a mode inside it).
+    Deterministic for a given ``seed``.
     """
     pts = check_shape("points", points, (None, 3)).astype(np.float64)
     check_finite("points", pts)
@@ -74,4 +79,11 @@ def meanshift_inliers(
     centers = modes[kept]
     d = np.linalg.norm(pts[:, None, :] - centers[None, :, :], axis=2)  # (N, K)
     nearest = np.argmin(d, axis=1)
-    return (nearest == 0) & (d[:, 0] <= keep_radius)
+    within = d[:, 0] <= keep_radius
+    keep_cluster = np.zeros(len(centers), dtype=bool)
+    keep_cluster[0] = True
+    for j in range(1, len(centers)):
+        members = nearest == j
+        if members.any() and within[members].mean() >= merge_fraction:
+            keep_cluster[j] = True
+    return keep_cluster[nearest] & within

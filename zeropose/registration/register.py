@@ -2,7 +2,8 @@
 
 Steps (all lengths scaled by ``1 / r_O`` when ``config.normalize``):
 
-1. mean-shift outlier removal on the scene points (bandwidth 1 = r_O);
+1. mean-shift outlier removal on the scene points (bandwidth 1 = r_O), then removal of
+   isolated points (neighbour count far under the median);
 2. scene embedding (coarse and fine levels, normals towards the camera, FPFH);
 3. per candidate: coarse FPFH matches -> seeded RANSAC + weighted SVD, then fine
    feature-guided matching (ICP-like, shrinking radius) from that pose and from the optional
@@ -24,6 +25,8 @@ from zeropose.geometry.checks import check_finite, check_shape
 from zeropose.geometry.transforms import invert_transform
 from zeropose.registration.chamfer import nearest_distances
 from zeropose.registration.config import RegistrationConfig
+from zeropose.registration.density import density_inliers
+from zeropose.registration.distance_field import DistanceField
 from zeropose.registration.embedding import GeometricEmbedding, embed_scaled, embedding_scale
 from zeropose.registration.errors import RegistrationError
 from zeropose.registration.icp import icp
@@ -40,7 +43,7 @@ class RegistrationResult:
     ``chamfer_mm``: mean distance from the (inlier, fine-level) scene points to the posed best
     candidate after refinement; ``per_candidate_chamfer_mm`` the same per candidate before
     refinement (inf when a candidate gave no hypothesis). ``inlier_mask`` (N,) bool over the
-    input scene points (mean shift). ``fitness``: fraction of those fine scene points within the
+    input scene points (kept by mean shift and the density filter). ``fitness``: fraction of those fine scene points within the
     ICP cut of the posed candidate. ``hypothesis``: "ransac" or "prior", where the winner came from.
     """
 
@@ -87,6 +90,32 @@ def _check_priors(priors, k: int, scale: float) -> list[np.ndarray | None]:
     return out
 
 
+def _overlap_scorer(field: DistanceField, model_pts: np.ndarray, thr: float):
+    """RANSAC scorer: overlap of posed model points (P, 3) with the scene's distance field."""
+    pts = model_pts.astype(np.float64)
+
+    def score(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+        moved = np.einsum("bij,pj->bpi", R, pts) + t[:, None, :]
+        d = field.query(moved)
+        return np.where(np.isfinite(d), np.clip(1.0 - (d / thr) ** 2, 0.0, None), 0.0).sum(axis=1)
+
+    return score
+
+
+def _rank_by_overlap(scene_from_model: np.ndarray, scene_pts: np.ndarray, model_pts: np.ndarray, thr: float) -> np.ndarray:
+    """Order (H,) of hypotheses (H, 4, 4) by decreasing overlap of the scene with the posed model.
+
+    Overlap: ``sum max(0, 1 - d^2 / thr^2)`` over scene points (S, 3), d the distance to the
+    nearest model point (M, 3). Stable: ties keep the input order.
+    """
+    inv = np.stack([invert_transform(T) for T in scene_from_model])  # model_from_scene
+    moved = np.einsum("hij,sj->hsi", inv[:, :3, :3], scene_pts.astype(np.float64)) + inv[:, None, :3, 3]
+    d, _ = cKDTree(model_pts.astype(np.float64)).query(moved.reshape(-1, 3), k=1, distance_upper_bound=thr)
+    d = d.reshape(len(inv), len(scene_pts))
+    score = np.where(np.isfinite(d), 1.0 - (d / thr) ** 2, 0.0).sum(axis=1)
+    return np.argsort(-score, kind="stable")
+
+
 def register(
     scene_points_cam_mm: np.ndarray,
     candidates: Sequence[GeometricEmbedding],
@@ -122,6 +151,12 @@ def register(
                                  seed=config.seed)
     else:
         mask = np.ones(n, dtype=bool)
+    if config.density_filter and mask.sum() > 0:
+        sub = np.flatnonzero(mask)
+        keep = density_inliers(S[sub], config.density_radius_factor * config.fine_voxel,
+                               config.density_min_fraction)
+        mask = mask.copy()
+        mask[sub[~keep]] = False
     num_inliers = int(mask.sum())
     if num_inliers < config.min_scene_points:
         raise RegistrationError(f"too few scene points after outlier removal: {num_inliers} < {config.min_scene_points}")
@@ -139,6 +174,9 @@ def register(
     hyp_idx = subsample_indices(len(scene_fine), config.max_hypothesis_points, config.seed + 7)
     hyp_pts, hyp_feat = scene_fine[hyp_idx], scene.fine_fpfh[hyp_idx]
 
+    field = None
+    if config.ransac_score == "overlap":
+        field = DistanceField(scene_fine, cell=0.5 * thr, margin=thr)
     per_cand = [float("inf")] * len(candidates)
     best_T: list[np.ndarray | None] = [None] * len(candidates)
     best_src = [""] * len(candidates)
@@ -148,13 +186,18 @@ def register(
             continue
         hyps: list[tuple[str, np.ndarray]] = []
         pairs = match_features(c.coarse_fpfh, scene.coarse_fpfh)
+        probe = c.coarse_points[subsample_indices(c.num_coarse, config.ransac_probe_points, config.seed + i)]
         rr = ransac_rigid(
             c.coarse_points[pairs[:, 0]], scene.coarse_points[pairs[:, 1]], thr,
             max_iterations=config.ransac_iterations, confidence=config.ransac_confidence,
             edge_ratio=config.ransac_edge_ratio, batch=config.ransac_batch, seed=config.seed + i,
+            num_alternatives=config.ransac_alternatives,
+            scorer=_overlap_scorer(field, probe, thr) if field is not None else None,
         )
         if rr is not None:
-            hyps.append(("ransac", rr.dst_from_src))
+            pool = np.concatenate([rr.dst_from_src[None], rr.alternatives])
+            order = _rank_by_overlap(pool, scene.coarse_points, c.coarse_points, thr)
+            hyps.extend(("ransac", pool[j]) for j in order[: config.hypotheses_per_candidate])
         if priors[i] is not None:
             hyps.append(("prior", priors[i]))
         if not hyps:

@@ -35,6 +35,7 @@ from zeropose.backends_report import (
     require_weights_file,
     set_offline_env,
     sha256_file,
+    torch_device,
 )
 from zeropose.errors import BackendLoadError
 from zeropose.visual.base import VisualEmbeddings
@@ -148,7 +149,7 @@ class DINOv2Backend:
         set_offline_env()
         torch = import_optional("torch", "dinov2")
         self._torch = torch
-        self._device = torch.device(device)
+        self._device = torch_device(torch, device, "dinov2")
         if precision != "fp32" and self._device.type != "cuda":
             raise ValueError(f"precision {precision!r} needs a CUDA device (got device {device!r}); use 'fp32'")
 

@@ -63,7 +63,8 @@ class HandcraftedConfig:
     mask. work_factor: crops are area-averaged by this integer factor before features
     (2: 112 x 112, 7 px cells). max_wb_gain: clip of the grey-world white-balance gains
     (1.0 disables white balance). sat_lo / sat_hi / dark_value: when a pixel counts as
-    chromatic. grad_eps / edge_eps / texture_eps: noise floors of the gradient histograms.
+    chromatic. grad_blur / grad_floor: smoothing and
+    noise floor of the intensity gradient. grad_eps / edge_eps / texture_eps: noise floors of the gradient histograms.
     position_dirs / position_scales: frequencies of the position code (cycles per RMS
     radius). patch_weights / image_weights: share of each block in the squared norm.
     batch_chunk: crops processed together (bounds memory).
@@ -75,6 +76,8 @@ class HandcraftedConfig:
     sat_lo: float = 0.12
     sat_hi: float = 0.4
     dark_value: float = 0.12
+    grad_blur: float = 0.7
+    grad_floor: float = 0.01
     grad_eps: float = 0.3
     edge_eps: float = 0.3
     texture_eps: float = 0.02
@@ -190,6 +193,8 @@ class HandcraftedBackend:
             sat_lo=cfg.sat_lo,
             sat_hi=cfg.sat_hi,
             dark_value=cfg.dark_value,
+            grad_blur=cfg.grad_blur,
+            grad_floor=cfg.grad_floor,
         )
         b = crops.shape[0]
         cell = PATCH_PX // cfg.work_factor

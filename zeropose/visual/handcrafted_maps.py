@@ -7,8 +7,9 @@ area-averaged by an integer factor), with illumination normalised per crop:
   cast on near-grey objects, leaves strongly coloured ones almost untouched), then hue
   (angle in the opponent-colour plane), HSV saturation and value relative to the object's
   mean value;
-* intensity gradients of the intensity divided by its mean over the object (invariant to
-  brightness scaling), kept only on the eroded mask so the background never counts;
+* intensity gradients, less a noise floor, divided by the object's mean intensity
+  (invariant to brightness scaling), kept only on the eroded mask so the background
+  never counts;
 * the gradient of the blurred mask: the silhouette's outward normal direction.
 """
 
@@ -64,12 +65,16 @@ def compute_maps(
     sat_lo: float,
     sat_hi: float,
     dark_value: float,
+    grad_blur: float,
+    grad_floor: float,
 ) -> PixelMaps:
     """Maps of a batch: crops (b, S, S, 3) uint8 RGB, masks (b, S, S) bool (validated upstream).
 
     factor: S / W downsampling; max_wb_gain: clip of the grey-world gains (1 disables);
     sat_lo / sat_hi: saturation ramp from achromatic to chromatic; dark_value: values below
-    it fade to achromatic (hue is noise on dark pixels).
+    it fade to achromatic (hue is noise on dark pixels); grad_blur: Gaussian sigma (working
+    px) before the intensity gradient; grad_floor: gradient magnitude (intensity in [0, 1] per
+    working px) subtracted as a sensor-noise floor.
     """
     rgb = downsample(crops, factor)  # (b, W, W, 3), 0..255
     rgb *= np.float32(1.0 / 255.0)
@@ -97,9 +102,8 @@ def compute_maps(
 
     # brightness-normalised intensity and its gradient on the eroded mask
     inten = rgb.mean(axis=3)
-    imean = np.maximum(_masked_mean(inten, m, msum), 1e-3)
-    inten = inten / imean[:, None, None].astype(np.float32)
-    inten = np.where(m > 0.5, inten, np.float32(1.0))  # background at the object's mean
+    imean = np.maximum(_masked_mean(inten, m, msum), 0.02).astype(np.float32)
+    inten = np.where(m > 0.5, inten, imean[:, None, None])  # background at the object's mean
     kernel = np.ones((3, 3), np.uint8)
     grad_mag = np.empty_like(m)
     grad_ori = np.empty_like(m)
@@ -107,11 +111,13 @@ def compute_maps(
     edge_ori = np.empty_like(m)
     for i in range(b):
         _, hue[i] = cv2.cartToPolar(o2[i], o1[i], angleInDegrees=True)
-        gx = cv2.Sobel(inten[i], cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
-        gy = cv2.Sobel(inten[i], cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
+        im = cv2.GaussianBlur(inten[i], (0, 0), grad_blur) if grad_blur > 0 else inten[i]
+        gx = cv2.Sobel(im, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
+        gy = cv2.Sobel(im, cv2.CV_32F, 0, 1, ksize=3, scale=0.125)
         mag, ang = cv2.cartToPolar(gx, gy)
         interior = cv2.erode((m[i] > 0.5).astype(np.uint8), kernel, iterations=2)
-        grad_mag[i] = mag * interior
+        # soft noise floor on the absolute gradient, then relative to the object's brightness
+        grad_mag[i] = np.maximum(mag - grad_floor, 0.0) * (interior / imean[i])
         grad_ori[i] = ang
         mb = cv2.GaussianBlur(m[i], (0, 0), 1.0)
         ex = cv2.Sobel(mb, cv2.CV_32F, 1, 0, ksize=3, scale=0.125)
