@@ -102,6 +102,7 @@ paths:
         required: false
         schema:
           type: integer
+          maximum: 1000000000
           minimum: 0
           default: 0
           title: Offset
@@ -389,6 +390,7 @@ paths:
         required: false
         schema:
           type: integer
+          maximum: 1000000000
           minimum: 0
           default: 0
           title: Offset

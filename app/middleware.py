@@ -10,12 +10,13 @@ import uuid
 from starlette.exceptions import HTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from app.logging import set_request_id
+from app.logging import redact, set_request_id
 from app.metrics import Metrics
 from app.problems import problem_response
 
 access_log = logging.getLogger("app.access")
 _RID_RE = re.compile(r"^[A-Za-z0-9._:-]{1,128}$")
+_BODY_METHODS = {"POST", "PUT", "PATCH"}
 
 
 class BodyTooLarge(HTTPException):
@@ -38,13 +39,22 @@ class RequestContextMiddleware:
             return
         headers = dict(scope.get("headers") or [])
         rid = headers.get(b"x-request-id", b"").decode("latin-1")
-        if not _RID_RE.match(rid):
+        if not _RID_RE.match(rid) or redact(rid) != rid:  # an API key sent as the id is never echoed or logged
             rid = uuid.uuid4().hex
         scope["zeropose.request_id"] = rid
         set_request_id(rid)
         t0 = time.perf_counter()
         status = {"code": 500}
         limit = self.max_body_bytes
+
+        if (scope.get("method") in _BODY_METHODS and scope.get("path", "").startswith("/v1/")
+                and b"authorization" not in headers and b"x-api-key" not in headers):
+            # no credentials at all: answer before reading (and parsing) a body nobody may send
+            resp = problem_response(401, "unauthorized", "an API key is required (Authorization: Bearer <key> or "
+                                    "X-API-Key)", headers={"WWW-Authenticate": "Bearer"})
+            await resp(scope, receive, send)
+            self._finish(scope, 401, t0)
+            return
 
         try:
             content_length = int(headers.get(b"content-length", b"-1"))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import logging
 from http import HTTPStatus
 from typing import Any
@@ -10,9 +11,10 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel, Field
+from sqlalchemy.exc import OperationalError, SQLAlchemyError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from app.logging import get_request_id
+from app.logging import get_request_id, redact
 
 log = logging.getLogger("app.problems")
 
@@ -76,12 +78,12 @@ def problem_response(
         type=TYPE_PREFIX + code,
         title=title or HTTPStatus(status).phrase,
         status=status,
-        detail=detail,
+        detail=redact(detail),  # e.g. a key pasted into a path: never echoed back
         code=code,
         field=field,
         request_id=rid,
         errors=errors,
-        objects=objects,
+        objects=[redact(o) for o in objects] if objects is not None else None,
     ).model_dump(exclude_none=True)
     hdrs = dict(headers or {})
     if rid:
@@ -145,6 +147,39 @@ async def _validation_error_handler(request: Request, exc: Exception) -> JSONRes
     return problem_response(422, "validation_error", detail, field=first["field"], errors=errors)
 
 
+_FULL_ERRNOS = {errno.ENOSPC, errno.EDQUOT, errno.EFBIG}
+
+
+def storage_problem(exc: BaseException) -> ProblemError | None:
+    """A 503 for a storage failure the operator can fix (disk full, read-only volume, DB
+    unreachable or locked); None for anything else. Never includes the SQL or parameters."""
+    if isinstance(exc, OperationalError):
+        text = str(getattr(exc, "orig", exc)).lower()
+        if "full" in text:
+            code, what = "storage_full", "the database disk is full"
+        elif "readonly" in text or "read-only" in text:
+            code, what = "storage_read_only", "the database is read-only"
+        else:
+            code, what = "database_unavailable", "the database is unavailable"
+    elif isinstance(exc, OSError) and exc.errno in _FULL_ERRNOS:
+        code, what = "storage_full", "the storage volume is full"
+    elif isinstance(exc, OSError) and exc.errno == errno.EROFS:
+        code, what = "storage_read_only", "the storage volume is read-only"
+    else:
+        return None
+    return ProblemError(503, code, f"{what}; the request was not carried out, retry later", title="Storage unavailable",
+                        headers={"Retry-After": "30"})
+
+
+async def _storage_error_handler(request: Request, exc: Exception) -> JSONResponse:
+    problem = storage_problem(exc)
+    if problem is None:
+        return await _unhandled_error_handler(request, exc)
+    log.warning("storage unavailable: %s: %s", type(exc).__name__, getattr(exc, "orig", exc),
+                extra={"code": problem.code})
+    return await _problem_error_handler(request, problem)
+
+
 async def _unhandled_error_handler(request: Request, exc: Exception) -> JSONResponse:
     log.error("unhandled error", exc_info=(type(exc), exc, exc.__traceback__))
     return problem_response(500, "internal_error", "internal server error; quote the request_id when reporting it")
@@ -154,6 +189,8 @@ def install_problem_handlers(app: FastAPI) -> None:
     app.add_exception_handler(ProblemError, _problem_error_handler)
     app.add_exception_handler(StarletteHTTPException, _http_error_handler)
     app.add_exception_handler(RequestValidationError, _validation_error_handler)
+    app.add_exception_handler(OSError, _storage_error_handler)
+    app.add_exception_handler(SQLAlchemyError, _storage_error_handler)
     app.add_exception_handler(Exception, _unhandled_error_handler)
 
 

@@ -35,11 +35,17 @@ class Settings(BaseSettings):
     job_runner: Literal["inprocess", "celery"] = "inprocess"
     job_workers: int = Field(1, ge=0, description="Onboarding worker threads in this process (0 = run none here).")
     job_max_attempts: int = Field(3, ge=1)
-    job_retry_backoff_s: float = Field(1.0, ge=0, description="Delay before attempt n+1 is n * this.")
+    job_retry_backoff_s: float = Field(
+        1.0, ge=0, description="Delay before attempt n+1: n * this (inprocess), this * 2**(n-1) (celery).")
     job_lease_s: float = Field(120.0, gt=0, description="A running job without a heartbeat this long is orphaned.")
     job_sweep_interval_s: float = Field(30.0, gt=0, description="How often the runner looks for orphaned/queued jobs.")
     default_num_templates: int = Field(42, description="Templates per object when the upload does not say.")
-    redis_url: str = "redis://localhost:6379/0"
+    job_redispatch_s: float = Field(600.0, gt=0, description="celery: a queued job whose last task message is "
+                                    "older than this is sent again (a duplicate is harmless: one claim wins).")
+    redis_url: str = Field("redis://localhost:6379/0", description="celery: Redis broker and result backend.")
+    celery_queue: str = Field("zeropose-onboarding", description="celery: the queue onboarding tasks go to.")
+    celery_visibility_timeout_s: float = Field(3600.0, gt=0, description="celery: an unacknowledged task (its worker "
+                                               "died) is delivered again after this long.")
 
     # backends
     visual_backend: str = "handcrafted"

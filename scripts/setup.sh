@@ -1,10 +1,10 @@
 #!/usr/bin/env bash
 # Sets up a fresh machine of this kind: system packages, a venv in .venv, the project.
-# Idempotent. EXTRAS selects optional extras (default: dev,neural).
+# Idempotent. EXTRAS selects optional extras (default: dev,neural,scale).
 set -euo pipefail
 cd "$(dirname "$0")/.."
-EXTRAS="${EXTRAS:-dev,neural}"
-APT_PKGS="libosmesa6 libegl1 libgl1 libgomp1 libusb-1.0-0 redis-server"
+EXTRAS="${EXTRAS:-dev,neural,scale}"
+APT_PKGS="libosmesa6 libegl1 libgl1 libgomp1 libusb-1.0-0 redis-server postgresql"
 missing=""
 for p in $APT_PKGS; do dpkg -s "$p" >/dev/null 2>&1 || missing="$missing $p"; done
 if [ -n "$missing" ]; then

@@ -22,3 +22,15 @@ def real_data() -> Path:
     if not REAL.is_dir():
         pytest.skip(f"shared real data not found at {REAL}")
     return REAL
+
+
+@pytest.fixture(autouse=True)
+def _undo_ultralytics_pil_patch():
+    """Test modules that import ultralytics at collection patch PIL.Image.open process-wide."""
+    import sys
+
+    if "ultralytics.utils.patches" in sys.modules:
+        from zeropose.discovery.fastsam import undo_pil_patch
+
+        undo_pil_patch()
+    yield

@@ -8,13 +8,40 @@ import sys
 from pathlib import Path
 
 
+_WEIGHT_ENV = {"dinov2": "ZEROPOSE_DINOV2_WEIGHTS", "fastsam": "ZEROPOSE_FASTSAM_WEIGHTS", "sam": "ZEROPOSE_SAM_WEIGHTS"}
+
+
+def _backend_kwargs(name: str) -> dict:
+    """Constructor arguments of a backend from the environment (weight files, device)."""
+    import os
+
+    env = _WEIGHT_ENV.get(name)
+    if env is None:
+        return {}
+    path = os.environ.get(env)
+    if not path:
+        raise ValueError(f"backend {name!r} needs a weight file: set {env}=/path/to/file (see docs/NEURAL.md)")
+    kw = {"weights": path}
+    if os.environ.get("ZEROPOSE_DEVICE"):
+        kw["device"] = os.environ["ZEROPOSE_DEVICE"]
+    if name == "dinov2" and os.environ.get("ZEROPOSE_DINOV2_ARCH"):
+        kw["arch"] = os.environ["ZEROPOSE_DINOV2_ARCH"]
+    return kw
+
+
+def _visual(name: str):
+    from zeropose.visual import create_visual_backend
+
+    return create_visual_backend(name, **_backend_kwargs(name))
+
+
 def _onboard(args) -> int:
     from zeropose.mesh import load_mesh
     from zeropose.onboarding import OnboardingConfig, onboard_timed, save_template_set
 
     model = load_mesh(args.mesh, units=args.units, decimate=args.decimate)
     cfg = OnboardingConfig(num_templates=args.templates, visual_backend=args.visual)
-    res = onboard_timed(model, cfg, object_id=args.id or Path(args.mesh).stem)
+    res = onboard_timed(model, cfg, object_id=args.id or Path(args.mesh).stem, visual=_visual(args.visual))
     out = Path(args.output or Path(args.mesh).with_suffix(".templates.npz").name)
     save_template_set(res.templates, out)
     print(json.dumps({
@@ -36,7 +63,8 @@ def _load_objects(paths, units: str, templates: int, visual: str):
         else:
             from zeropose.mesh import load_mesh
 
-            sets.append(onboard(load_mesh(p, units=units), OnboardingConfig(num_templates=templates, visual_backend=visual), object_id=Path(p).stem))
+            sets.append(onboard(load_mesh(p, units=units), OnboardingConfig(num_templates=templates, visual_backend=visual),
+                                object_id=Path(p).stem, visual=_visual(visual)))
     return sets
 
 
@@ -49,7 +77,9 @@ def _estimate(args) -> int:
     cfg = PipelineConfig(visual_backend=args.visual, proposal_backend=args.proposals, top_k=args.top_k)
     if args.score_threshold is not None:
         cfg = cfg.with_overrides(score_threshold=args.score_threshold)
-    est = Estimator(cfg)
+    from zeropose.discovery import create_proposal_backend
+
+    est = Estimator(cfg, visual=_visual(args.visual), proposals=create_proposal_backend(args.proposals, **_backend_kwargs(args.proposals)))
     result = est.estimate(frame, sets)
     print(json.dumps(result_to_json(result, include_masks=args.masks), indent=2))
     if args.overlay:

@@ -24,7 +24,7 @@ def list_jobs(
     status_: Annotated[JobStatusT | None, Query(alias="status")] = None,
     object_id: Annotated[str | None, Query(max_length=64)] = None,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[int, Query(ge=0, le=1_000_000_000)] = 0,  # bounded: SQLite integers are 64-bit
 ) -> JobList:
     rows, total = services.jobs.list(status=status_, object_id=object_id, limit=limit, offset=offset)
     nxt = offset + len(rows) if offset + len(rows) < total else None

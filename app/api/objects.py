@@ -54,7 +54,7 @@ async def create_object(
 def list_objects(
     services: ServicesDep,
     limit: Annotated[int, Query(ge=1, le=500)] = 50,
-    offset: Annotated[int, Query(ge=0)] = 0,
+    offset: Annotated[int, Query(ge=0, le=1_000_000_000)] = 0,  # bounded: SQLite integers are 64-bit
     name: Annotated[str | None, Query(max_length=200)] = None,
     external_id: Annotated[str | None, Query(max_length=200)] = None,
     status_: Annotated[ObjectStatusT | None, Query(alias="status")] = None,

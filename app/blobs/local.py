@@ -8,6 +8,7 @@ import tempfile
 from pathlib import Path
 from typing import Iterator
 
+from app import faults
 from app.blobs.base import BlobKeyError, BlobNotFound, validate_blob_key
 
 _TMP_PREFIX = ".tmp-"
@@ -33,6 +34,12 @@ class LocalBlobStore:
         fd, tmp = tempfile.mkstemp(prefix=_TMP_PREFIX, dir=path.parent)
         try:
             with os.fdopen(fd, "wb") as fh:
+                point = "blob_write" if key.startswith("templates/") else "upload_blob_write"
+                if faults.armed(point):  # test-only crash point: half the bytes on disk
+                    fh.write(data[: len(data) // 2])
+                    fh.flush()
+                    os.fsync(fh.fileno())
+                    faults.hit(point)
                 fh.write(data)
                 fh.flush()
                 os.fsync(fh.fileno())

@@ -24,15 +24,31 @@ def alembic_config(url: str) -> Config:
     return cfg
 
 
+# Several API replicas may start at once and all run ``upgrade``: on PostgreSQL they take turns
+# under this session-level advisory lock (the later ones then find the schema at head).
+MIGRATION_LOCK_KEY = 0x7A65_726F_706F_7365  # "zeropose"
+
+
 def upgrade(url: str, revision: str = "head") -> None:
     """Migrate the database at ``url`` (creating an SQLite file's folder first)."""
     from app.db.engine import make_engine
 
     engine = make_engine(url)  # creates the SQLite folder, sets WAL
-    with engine.connect():
-        pass
-    engine.dispose()
-    command.upgrade(alembic_config(url), revision)
+    try:
+        with engine.connect() as conn:
+            if conn.dialect.name != "postgresql":
+                conn.close()
+                command.upgrade(alembic_config(url), revision)
+                return
+            conn.exec_driver_sql(f"SELECT pg_advisory_lock({MIGRATION_LOCK_KEY})")
+            conn.commit()
+            try:
+                command.upgrade(alembic_config(url), revision)
+            finally:
+                conn.exec_driver_sql(f"SELECT pg_advisory_unlock({MIGRATION_LOCK_KEY})")
+                conn.commit()
+    finally:
+        engine.dispose()
 
 
 def head_revision(url: str) -> str | None:

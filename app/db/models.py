@@ -114,6 +114,9 @@ class Job(Base):
     started_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime)
     finished_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime)
     heartbeat_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime)
+    # celery runner: when the latest task message for this (queued) job was sent, or is due for a
+    # delayed retry; the sweepers send another only when it is older than job_redispatch_s.
+    dispatched_at: Mapped[dt.datetime | None] = mapped_column(UTCDateTime)
 
     object: Mapped[CadObject] = relationship(back_populates="jobs")
 

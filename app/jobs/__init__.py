@@ -1,4 +1,5 @@
-"""Background onboarding: the JobRunner interface, the job's work function, the in-process runner."""
+"""Background onboarding: the JobRunner interface, the job's work function, the in-process and
+Celery runners (the Celery modules import Celery lazily: the ``scale`` extra)."""
 
 from app.jobs.base import JobRunner
 from app.jobs.deps import JobDeps

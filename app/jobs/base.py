@@ -1,8 +1,8 @@
 """The JobRunner interface. Jobs live in the DB; a runner only decides where and when they run.
 
 Implementations: :class:`app.jobs.inprocess.InProcessJobRunner` (bounded thread pool in the
-API process). A Celery runner would ``submit`` by sending a task that calls
-:func:`app.jobs.work.run_onboarding_job` with :meth:`app.jobs.deps.JobDeps.from_settings`.
+API process) and :class:`app.jobs.celery_runner.CeleryJobRunner` (sends a task that calls
+:func:`app.jobs.work.run_onboarding_job` on a Celery worker, :mod:`app.jobs.celery_app`).
 """
 
 from __future__ import annotations

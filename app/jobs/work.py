@@ -18,6 +18,7 @@ from typing import Callable
 
 from sqlalchemy import select
 
+from app import faults
 from app.blobs import BlobNotFound, new_blob_key
 from app.db.models import Job, JobStatus, ObjectStatus, utcnow
 from app.jobs.deps import JobDeps
@@ -146,6 +147,7 @@ def run_onboarding_job(job_id: str, deps: JobDeps, *, local_cancel: LocalCancel 
 def _execute(job_id: str, deps: JobDeps, claim: _Claim, local_cancel: LocalCancel | None) -> JobOutcome:
     from zeropose.mesh import MeshError, load_mesh
     from zeropose.onboarding import OnboardingCancelled, onboard_timed, template_set_from_bytes, template_set_to_bytes
+    from zeropose.render import Renderer
 
     settings = deps.settings
     t0 = time.perf_counter()
@@ -184,8 +186,14 @@ def _execute(job_id: str, deps: JobDeps, claim: _Claim, local_cancel: LocalCance
         timings["load_mesh_s"] = round(time.perf_counter() - tm, 3)
         progress(0, int(claim.options["num_templates"]))
         config = onboarding_config(claim.options, settings.visual_backend)
-        result = onboard_timed(model, config, object_id=claim.object_id, visual=deps.visual(),
-                               renderer=deps.renderer(), progress=progress, should_cancel=should_cancel)
+        renderer = Renderer()  # one per job: pyrender/OSMesa hold memory per render until the context closes
+        try:
+            result = onboard_timed(model, config, object_id=claim.object_id,
+                                   visual=faults.wrap(deps.visual(), "embed", "embed"),
+                                   renderer=faults.wrap(renderer, "render", "render_views"),
+                                   progress=progress, should_cancel=should_cancel)
+        finally:
+            renderer.close()
         timings.update({"render_s": round(result.timings.render, 3), "visual_s": round(result.timings.visual, 3),
                         "geometric_s": round(result.timings.geometric, 3)})
         if should_cancel():
@@ -219,6 +227,9 @@ def _execute(job_id: str, deps: JobDeps, claim: _Claim, local_cancel: LocalCance
                 job.timings = {**(job.timings or {}), **timings}
                 job.finished_at = job.updated_at = now
                 committed = True
+                if faults.armed("db_commit"):  # test-only crash point: flushed, not committed
+                    s.flush()
+                    faults.hit("db_commit")
         if not committed:
             deps.blobs.delete(key)
             key = None

@@ -29,7 +29,11 @@ def make_runner(settings: Settings, deps: JobDeps) -> JobRunner:
         from app.jobs.inprocess import InProcessJobRunner
 
         return InProcessJobRunner(deps, settings.job_workers)
-    raise NotImplementedError(f"job_runner={settings.job_runner!r} is not implemented yet; use 'inprocess'")
+    if settings.job_runner == "celery":  # jobs run on Celery workers; this process only sends and sweeps
+        from app.jobs.celery_runner import CeleryJobRunner
+
+        return CeleryJobRunner.from_settings(settings, deps)
+    raise ValueError(f"unknown job_runner {settings.job_runner!r}; use 'inprocess' or 'celery'")
 
 
 @dataclass

@@ -120,6 +120,10 @@ class EstimationService:
         except BackendMismatchError as exc:
             raise ProblemError(409, "backend_mismatch", str(exc), field="params.object_ids",
                                objects=[ts.object_id for ts in sets]) from None
+        except Exception as exc:  # a backend failed on this frame; its estimator is back in the pool
+            log.error("estimation failed: %s", type(exc).__name__, exc_info=(type(exc), exc, exc.__traceback__))
+            raise ProblemError(500, "estimation_failed", "the estimator failed on this frame; quote the request_id "
+                               "when reporting it", title="Estimation failed") from None
         m = self.c.metrics
         t = result.timings
         stages = {"discovery": t.discovery, "proposals": t.proposals, "embedding": t.embedding,

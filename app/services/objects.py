@@ -85,6 +85,9 @@ class ObjectService:
             if existing is None:
                 raise
             return (*existing, False)
+        except Exception:  # e.g. the DB disk is full: no row points at the blob, so remove it
+            self._delete_blobs([key])
+            raise
         self.c.runner.submit(job.id)
         log.info("object uploaded", extra={"object_id": obj.id, "job_id": job.id, "file_size": len(data),
                                            "num_faces": obj.num_faces})
@@ -137,9 +140,15 @@ class ObjectService:
         for jid in job_ids:  # a running job notices and drops what it made
             self.c.runner.cancel(jid)
         self.c.cache.invalidate(object_id)
-        for key in keys:  # after the commit: a crash here leaves orphans, which the startup repair removes
-            self.c.blobs.delete(key)
+        self._delete_blobs(keys)  # after the commit: what fails here is an orphan the startup repair removes
         log.info("object deleted", extra={"object_id": object_id, "blobs_removed": len(keys)})
+
+    def _delete_blobs(self, keys: list[str]) -> None:
+        for key in keys:
+            try:
+                self.c.blobs.delete(key)
+            except OSError as exc:  # e.g. a read-only blob volume
+                log.warning("blob not removed (left for the startup repair): %s", exc, extra={"blob": key})
 
     # -- templates --------------------------------------------------------------------------
     def template_set(self, obj: CadObject) -> Any:

@@ -84,6 +84,7 @@ class EstimatorPool:
         self._inflight = 0
         self._busy = 0
         self._closed = False
+        self._service_s: float | None = None  # moving average of one run's wall time
         if metrics is not None:
             metrics.pool_size.set(self.size)
 
@@ -146,12 +147,15 @@ class EstimatorPool:
         with self._lock:
             self._busy += 1
             self._update_gauges()
+        t0 = time.perf_counter()
         try:
             return fn(est), wait
         finally:
             self._idle.put(est)
+            took = time.perf_counter() - t0
             with self._lock:
                 self._busy -= 1
+                self._service_s = took if self._service_s is None else 0.7 * self._service_s + 0.3 * took
                 self._update_gauges()
 
     def _done(self, _fut: Future) -> None:
@@ -159,8 +163,10 @@ class EstimatorPool:
             self._inflight -= 1
             self._update_gauges()
 
-    def submit(self, fn: Callable[[Any], T]) -> Future:
-        """Admit ``fn`` or raise PoolFull; the future resolves to ``(result, queue_wait_s)``."""
+    def submit(self, fn: Callable[[Any], T], timeout: float | None = None) -> Future:
+        """Admit ``fn`` or raise PoolFull; the future resolves to ``(result, queue_wait_s)``.
+        With ``timeout``, a request that would have to wait and could not finish in time by the
+        average run time is refused now (a fast 503) instead of timing out later (504)."""
         with self._lock:
             if self._closed:
                 raise PoolFull("the pool is shutting down")
@@ -168,6 +174,12 @@ class EstimatorPool:
                 if self.metrics is not None:
                     self.metrics.pool_rejected.inc()
                 raise PoolFull(f"all {self.size} estimators busy and {self.queue_size} requests waiting")
+            rounds = self._inflight // self.size  # runs each estimator must finish before this one starts
+            if timeout is not None and rounds and self._service_s and (rounds + 1) * self._service_s > timeout:
+                if self.metrics is not None:
+                    self.metrics.pool_rejected.inc()
+                raise PoolFull(f"{self._inflight} requests ahead at ~{self._service_s:.1f} s each would not finish "
+                               f"within the {timeout:g} s timeout")
             self._inflight += 1
             self._update_gauges()
         fut = self._executor.submit(self._work, fn, time.perf_counter())
@@ -175,7 +187,7 @@ class EstimatorPool:
         return fut
 
     async def run(self, fn: Callable[[Any], T], timeout: float) -> tuple[T, float]:
-        fut = self.submit(fn)
+        fut = self.submit(fn, timeout)
         try:
             result, wait = await asyncio.wait_for(asyncio.wrap_future(fut), timeout)
         except (asyncio.TimeoutError, TimeoutError):

@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import shutil
 from dataclasses import replace
 from pathlib import Path
 
@@ -20,7 +21,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from zeropose.bop.evaluate import EvalConfig, evaluate_dataset, registration_config_for, template_cache_key
+from zeropose.bop.evaluate import EvalConfig, evaluate_dataset, registration_config_for, score_subset, template_cache_key
 from zeropose.bop.io import read_bop_csv, read_coco_results
 from zeropose.geometry import look_at, make_transform
 from zeropose.registration.config import RegistrationConfig
@@ -62,7 +63,7 @@ def _write_png(path: Path, img: np.ndarray) -> None:
     assert cv2.imwrite(str(path), img)
 
 
-def build_dataset(root: Path, renderer, with_masks: bool = True) -> Path:
+def build_dataset(root: Path, renderer) -> Path:
     """Write the tiny BOP dataset under ``root``; returns the dataset folder."""
     from zeropose.mesh import load_mesh, write_models_info
 
@@ -90,8 +91,7 @@ def build_dataset(root: Path, renderer, with_masks: bool = True) -> Path:
         for k, ((o, _, _), T) in enumerate(zip(placements, poses)):
             visib = r.instance == k + 1
             full = renderer.render(meshes[o], T, K, (W, H)).mask
-            if with_masks:
-                _write_png(scene / "mask_visib" / f"{im_id:06d}_{k:06d}.png", visib.astype(np.uint8) * 255)
+            _write_png(scene / "mask_visib" / f"{im_id:06d}_{k:06d}.png", visib.astype(np.uint8) * 255)
             gts.append({"cam_R_m2c": T[:3, :3].reshape(-1).tolist(), "cam_t_m2c": T[:3, 3].tolist(), "obj_id": o})
             gis.append({"px_count_all": int(full.sum()), "px_count_visib": int(visib.sum()),
                         "visib_fract": float(visib.sum() / max(1, full.sum()))})
@@ -128,6 +128,10 @@ def _check_scores_in_unit_interval(res) -> None:
         assert 0.0 <= v <= 1.0
     assert math.isclose(s.ar, (s.ar_vsd + s.ar_mssd + s.ar_mspd) / 3.0)
     assert s.n_targets == 3 * len(res.images)  # 3 valid GT instances per image
+    assert sum(b.n_targets for b in s.per_object.values()) == s.n_targets
+    assert sum(b.n_targets for b in s.per_visibility.values()) == s.n_targets
+    for im in res.images:
+        assert 0.0 <= im.recall <= 1.0
     assert -1.0 <= res.segmentation.map <= 1.0
 
 
@@ -176,8 +180,13 @@ def test_dor_end_to_end_and_template_cache(work, renderer, gt_mask_result):
     assert len(list(work["cache"].glob("*.npz"))) == 2
 
 
-def test_baseline_end_to_end(work, renderer):
-    res = evaluate_dataset(work["ds"], _cfg(work, "base", method="baseline"), renderer=renderer)
+@pytest.fixture(scope="module")
+def baseline_result(work, renderer):
+    return evaluate_dataset(work["ds"], _cfg(work, "base", method="baseline"), renderer=renderer)
+
+
+def test_baseline_end_to_end(baseline_result):
+    res = baseline_result
     _check_scores_in_unit_interval(res)
     _check_files(res)
     assert res.onboarding_s == 0.0
@@ -187,6 +196,16 @@ def test_baseline_end_to_end(work, renderer):
         per[(r.im_id, r.obj_id)] = per.get((r.im_id, r.obj_id), 0) + 1
     assert max(per.values()) == 1
     assert all(math.isnan(e.viewpoint_template_deg) for e in res.instance_errors)
+
+
+def test_score_subset_matches_full_run_and_restricts_images(work, renderer, baseline_result):
+    res = baseline_result
+    full = score_subset(work["ds"], res, len(res.images), renderer=renderer)
+    assert full.scores.ar == res.scores.ar and full.n_images == len(res.images)
+    assert full.map == pytest.approx(res.map)
+    one = score_subset(work["ds"], res, 1, renderer=renderer)
+    assert one.n_images == 1 and one.scores.n_targets == 3
+    assert one.seconds_per_image == pytest.approx(res.images[0].total_s)
 
 
 def test_cli_eval_returns_zero(work, capsys):
@@ -202,8 +221,9 @@ def test_cli_eval_returns_zero(work, capsys):
     assert summary["ar_vsd"] is None and summary["n_images"] == 1
 
 
-def test_missing_masks_skip_map_and_refuse_gt_mask_mode(tmp_path, renderer):
-    ds = build_dataset(tmp_path / "nomasks", renderer, with_masks=False)
+def test_missing_masks_skip_map_and_refuse_gt_mask_mode(tmp_path, work, renderer):
+    ds = tmp_path / "nomasks"
+    shutil.copytree(work["ds"], ds, ignore=shutil.ignore_patterns("mask_visib"))
     cfg = EvalConfig(method="baseline", max_images=1, vsd=False, progress=False)
     res = evaluate_dataset(ds, cfg, renderer=renderer)
     assert res.segmentation is None and math.isnan(res.map)

@@ -16,8 +16,8 @@ def _box(extents, colour, offset=(0, 0, 0)):
 
 
 def object_a() -> trimesh.Trimesh:
-    """An L of two boxes, red and blue (mm), 80 x 60 x 24."""
-    return trimesh.util.concatenate([_box((80, 24, 24), (200, 40, 40), (0, -18, 0)), _box((24, 40, 24), (40, 60, 210), (-28, 14, 0))])
+    """An L of two boxes of different heights, red and blue (mm), 80 x 64 x 40."""
+    return trimesh.util.concatenate([_box((80, 24, 24), (200, 40, 40), (0, -18, 0)), _box((24, 40, 40), (40, 60, 210), (-28, 14, 8))])
 
 
 def object_b() -> trimesh.Trimesh:

@@ -9,8 +9,12 @@ BOX_OFFSET = (5.0, -3.0, 10.0)  # the model frame is not centred on the box
 CYL_RADIUS, CYL_HEIGHT = 20.0, 50.0
 
 
-def tiny_config(seed: int = 0, noise: bool = True, images: int = 2, mode: str = "bin", depth_scale: float = 0.1) -> SynthConfig:
+def tiny_config(
+    seed: int = 0, noise: bool = True, images: int = 2, mode: str = "bin", depth_scale: float = 0.1, symmetry: bool = False
+) -> SynthConfig:
+    """1 scene of ``images`` images with 1-2 instances of each test object and one distractor."""
     return SynthConfig(
+        detect_symmetry=symmetry,
         num_scenes=1,
         images_per_scene=images,
         seed=seed,

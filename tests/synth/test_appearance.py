@@ -71,3 +71,46 @@ def test_primitives_have_colours_and_expected_sizes():
     assert np.all(table.face_normals[:, 2] > 0.99)  # faces up, towards the cameras
     b = make_bin(200.0, 150.0, 80.0, rng)
     assert np.isclose(b.vertices[:, 2].max(), 80.0) and np.isclose(b.vertices[:, 2].min(), -12.0)
+
+
+def _lighting(**kw):
+    from zeropose.synth.lighting import Lighting
+
+    base = dict(ambient=0.2, ambient_color=np.ones(3), key_direction=np.array([0.0, 0.0, 1.0]), key_intensity=0.6,
+                key_color=np.ones(3), head_intensity=0.0, point_positions=np.zeros((0, 3)), point_intensities=np.zeros(0),
+                point_colors=np.zeros((0, 3)), specular=0.0, shininess=16.0)
+    base.update(kw)
+    return Lighting(**base)
+
+
+def test_normals_from_depth_of_a_tilted_plane_and_across_a_step():
+    from zeropose.synth.shading import normals_from_depth
+
+    K = np.array([[300.0, 0, 79.5], [0, 300.0, 59.5], [0, 0, 1]])
+    v, u = np.mgrid[0:120, 0:160].astype(np.float64)
+    x = (u - K[0, 2]) / K[0, 0]
+    t = np.tan(np.radians(30.0))
+    z = (600.0 / (1.0 - t * x)).astype(np.float32)  # plane Z = 600 + tan(30) X
+    z[:, 100:] = (500.0 / (1.0 - t * x))[:, 100:]  # a step: the right part is the parallel plane Z = 500 + tan(30) X
+    n = normals_from_depth(z, K)
+    expect = np.array([t, 0.0, -1.0]) / np.hypot(t, 1.0)  # facing the camera
+    np.testing.assert_allclose(n[5:-5, 5:-5][:, [0, 50, 94, 95, 96, 140]].reshape(-1, 3) @ expect, 1.0, atol=2e-3)
+
+
+def test_shading_is_lambertian_with_ambient_and_black_background():
+    from zeropose.synth.shading import shade
+
+    K = np.array([[300.0, 0, 79.5], [0, 300.0, 59.5], [0, 0, 1]])
+    depth = np.full((120, 160), 800.0, np.float32)
+    depth[:, :20] = 0.0
+    albedo = np.full((120, 160, 3), 200, np.uint8)
+    cam_from_world = np.diag([1.0, -1.0, -1.0, 1.0])  # looking down the world -z axis
+    cam_from_world[2, 3] = 800.0
+    out = shade(albedo, depth, K, _lighting(), cam_from_world)
+    assert np.all(out[:, :20] == 0)
+    np.testing.assert_allclose(out[60, 80], round(200 * (0.2 + 0.6)), atol=1)  # light straight on
+    tilted = _lighting(key_direction=np.array([np.sin(np.radians(60)), 0.0, np.cos(np.radians(60))]))
+    np.testing.assert_allclose(shade(albedo, depth, K, tilted, cam_from_world)[60, 80], round(200 * (0.2 + 0.6 * 0.5)), atol=1)
+    warm = _lighting(key_color=np.array([1.0, 0.5, 0.25]))
+    r, g, b = shade(albedo, depth, K, warm, cam_from_world)[60, 80].astype(int)
+    assert r > g > b

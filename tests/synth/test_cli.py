@@ -35,7 +35,7 @@ def test_shared_paths_skip_missing_files(tmp_path):
 def test_cli_writes_a_tabletop_dataset_with_objects_resting_on_the_table(model_paths, tmp_path, capsys):
     out = tmp_path / "ds"
     rc = main(["synth", str(out), "--models", f"1={model_paths[1]}", f"2={model_paths[2]}", "--scenes", "1", "--images", "1",
-               "--mode", "tabletop", "--seed", "4", "--no-noise", "--depth-scale", "0.1"])
+               "--mode", "tabletop", "--seed", "4", "--no-noise", "--depth-scale", "0.1", "--no-symmetry"])
     assert rc == 0
     report = json.loads(capsys.readouterr().out)
     assert report["images"] == 1 and report["images_per_s"] > 0
@@ -58,3 +58,19 @@ def test_cli_reports_bad_arguments_as_exit_code_2(tmp_path, capsys):
     assert main(["synth", str(tmp_path / "x"), "--models", "nonsense"]) == 2
     assert "OBJ_ID=PATH" in capsys.readouterr().err
     assert main(["synth", str(tmp_path / "x")]) == 2
+
+
+def test_shared_textured_mesh_is_copied_with_its_texture(real_data, tmp_path):
+    from zeropose.synth import SceneConfig, SynthConfig, generate_dataset
+
+    paths = {k: p for k, p in shared_model_paths(real_data).items() if p.name == "hope_000002.ply"}
+    if not paths:
+        pytest.skip("the shared HOPE mesh is missing")
+    scene = SceneConfig(instances_per_object=(1, 1), distractors=(0, 0))
+    cfg = SynthConfig(images_per_scene=1, detect_symmetry=False, scene=scene)
+    out = generate_dataset(paths, tmp_path / "ds", cfg)
+    (k, src), = paths.items()
+    assert (out / "models" / f"obj_{k:06d}.ply").read_bytes() == src.read_bytes()
+    assert (out / "models" / "hope_000002.png").read_bytes() == (src.parent / "hope_000002.png").read_bytes()
+    info = load_scene_gt_info(out / "test" / "000001" / "scene_gt_info.json")[0]
+    assert len(info) == 1 and info[0]["px_count_all"] > 0

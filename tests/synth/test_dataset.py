@@ -27,7 +27,8 @@ SCENE = 1
 
 def _scene(ds: Path):
     sd = ds / "test" / f"{SCENE:06d}"
-    return sd, load_scene_camera(sd / "scene_camera.json"), load_scene_gt(sd / "scene_gt.json"), load_scene_gt_info(sd / "scene_gt_info.json")
+    cams = load_scene_camera(sd / "scene_camera.json")
+    return sd, cams, load_scene_gt(sd / "scene_gt.json"), load_scene_gt_info(sd / "scene_gt_info.json")
 
 
 def _instances(ds: Path):

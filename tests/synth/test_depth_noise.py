@@ -9,7 +9,8 @@ from zeropose.synth import DepthNoiseConfig, degrade_depth, depth_edges, grazing
 
 K = np.array([[600.0, 0.0, 159.5], [0.0, 600.0, 119.5], [0.0, 0.0, 1.0]])
 H, W = 240, 320
-QUIET = DepthNoiseConfig(edge_drop_prob=0.0, shadow_baseline_mm=0.0, dark_drop_prob=0.0, grazing_drop_prob=0.0, blobs=(0, 0))
+NO_DROPS = dict(edge_drop_prob=0.0, shadow_baseline_mm=0.0, dark_drop_prob=0.0, grazing_drop_prob=0.0, blobs=(0, 0))
+QUIET = DepthNoiseConfig(**NO_DROPS)
 
 
 def _plane(z: float) -> np.ndarray:
@@ -45,7 +46,7 @@ def test_missing_pixels_appear_at_depth_edges():
     edges = depth_edges(d, 15.0)
     assert edges[:, W // 2 - 1].all() and edges[:, W // 2].all()
     assert edges.sum() == 2 * H
-    cfg = DepthNoiseConfig(edge_drop_prob=1.0, shadow_baseline_mm=0.0, dark_drop_prob=0.0, grazing_drop_prob=0.0, blobs=(0, 0), lateral_px=0.0)
+    cfg = DepthNoiseConfig(**{**NO_DROPS, "edge_drop_prob": 1.0}, lateral_px=0.0)
     out = degrade_depth(d, K, None, cfg, np.random.default_rng(0))
     assert np.all(out[:, W // 2 - 1 : W // 2 + 1] == 0)
     far = np.ones((H, W), bool)
@@ -82,7 +83,7 @@ def test_grazing_angle_of_tilted_planes_and_their_dropout():
         ang = grazing_angles_deg(z.astype(np.float32), K)
         centre = ang[H // 2 - 5 : H // 2 + 5, W // 2 - 5 : W // 2 + 5]
         assert np.allclose(centre, tilt, atol=1.5)
-        cfg = DepthNoiseConfig(edge_drop_prob=0.0, shadow_baseline_mm=0.0, dark_drop_prob=0.0, blobs=(0, 0), grazing_drop_prob=1.0, lateral_px=0.0)
+        cfg = DepthNoiseConfig(**{**NO_DROPS, "grazing_drop_prob": 1.0}, lateral_px=0.0)
         out = degrade_depth(z.astype(np.float32), K, None, cfg, np.random.default_rng(0))
         inner = out[5:-5, W // 2 - 20 : W // 2 + 20]
         assert (inner == 0).all() if tilt > cfg.grazing_deg else (inner > 0).all()
@@ -92,7 +93,7 @@ def test_dark_surfaces_lose_depth():
     d = _plane(700.0)
     lum = np.full((H, W), 0.8, np.float32)
     lum[:, : W // 2] = 0.0
-    cfg = DepthNoiseConfig(edge_drop_prob=0.0, shadow_baseline_mm=0.0, grazing_drop_prob=0.0, blobs=(0, 0), lateral_px=0.0, dark_drop_prob=0.8)
+    cfg = DepthNoiseConfig(**{**NO_DROPS, "dark_drop_prob": 0.8}, lateral_px=0.0)
     out = degrade_depth(d, K, lum, cfg, np.random.default_rng(0))
     assert (out[:, : W // 2] == 0).mean() == pytest.approx(0.8, abs=0.03)
     assert (out[:, W // 2 :] == 0).mean() == 0.0

@@ -81,3 +81,16 @@ def test_gt_info_of_a_hidden_instance_has_no_boxes():
 def test_bop_bbox_width_is_max_minus_min():
     assert bop_bbox(np.array([4, 9]), np.array([2, 7])) == (2, 4, 5, 5)
     assert bop_bbox(np.array([], int), np.array([], int)) is None
+
+
+@pytest.mark.parametrize("tile", [(40, 30), (57, 33)])
+def test_rendering_in_small_tiles_gives_the_same_silhouette(tile):
+    from zeropose.render import Renderer
+
+    T = _pose(-190.0, 60.0)  # truncated on two sides
+    with Renderer() as whole, Renderer() as tiled:
+        inst, depth = _alone(whole, T)
+        ref = silhouette(whole, BOX, HULL, T, K, inst, depth, 0)
+        got = silhouette(tiled, BOX, HULL, T, K, inst, depth, 0, tile=tile)
+    np.testing.assert_array_equal(got.mask, ref.mask)
+    assert got.px_count_all == ref.px_count_all and got.bbox == ref.bbox

@@ -86,5 +86,6 @@ def test_bin_piles_get_higher_with_density():
     tops = []
     for density in (0.2, 2.5):
         lay = layout_scene(bodies, SceneConfig(mode="bin", density=density), np.random.default_rng(0))
-        tops.append(max(float((bodies[p.key].points @ p.world_from_body[:3, :3].T + p.world_from_body[:3, 3])[:, 2].max()) for p in lay.placements))
+        world_z = [(bodies[p.key].points @ p.world_from_body[:3, :3].T + p.world_from_body[:3, 3])[:, 2] for p in lay.placements]
+        tops.append(max(float(z.max()) for z in world_z))
     assert tops[1] > tops[0] + 10.0

@@ -250,3 +250,16 @@ def clutter_crops(n: int, rng: np.random.Generator):
         crops.append(c)
         masks.append(cm)
     return np.stack(crops), np.stack(masks)
+
+
+def patch_scores(sp, sv, tp, tv) -> np.ndarray:
+    """S_p of one crop (P, C) / (P,) against R templates (R, P, C) / (R, P) -> (R,)."""
+    R, P, _ = tp.shape
+    sims = (sp[sv] @ tp.reshape(R * P, -1).T).reshape(-1, R, P)
+    sims[:, ~tv] = -np.inf
+    return sims.max(axis=2).mean(axis=0)
+
+
+def optical_axes(poses: np.ndarray) -> np.ndarray:
+    """Viewing directions in the model frame (N, 3) of cam_from_model poses (N, 4, 4)."""
+    return poses[:, 2, :3]  # third row of R = camera z axis expressed in the model frame

@@ -406,6 +406,9 @@ def _run_baseline(frame, objs: dict[int, int], models: dict, info: dict, rendere
         except RegistrationError as exc:
             failures.append(f"obj {obj}: {exc}")
             continue
+        if not fit > 0:
+            failures.append(f"obj {obj}: no alignment (fitness 0)")
+            continue
         poses.append((obj, T, fit))
     t_reg = time.perf_counter() - t1
     ests = []
@@ -714,6 +717,9 @@ def evaluate_dataset(dataset_dir: str | Path, config: EvalConfig | None = None, 
             seg_note = "masks are the GT mask_visib fed to the pipeline, so mAP only reflects dropped masks and score order"
         elif cfg.method == "baseline":
             seg_note = "baseline masks: the model rendered at the estimated pose, cut by the scene depth"
+        if cfg.method == "baseline":
+            notes.append("baseline stages: discovery = scene cloud and dominant-plane removal, registration = FPFH + "
+                         "RANSAC + ICP per target object; total also counts rendering the masks")
 
         ok = [im for im in images if not im.note]
         mean_t = {k: float(np.mean([getattr(im, f"{k}_s") for im in ok])) if ok else float("nan")

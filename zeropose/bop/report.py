@@ -89,6 +89,9 @@ def plot_gallery(panels: Sequence[tuple[str, np.ndarray]], path: str | Path) -> 
 def _breakdown_rows(d: dict) -> list[str]:
     rows = ["| | targets | AR | AR_VSD | AR_MSSD | AR_MSPD |", "|---|---|---|---|---|---|"]
     for k, b in d.items():
+        if b.n_targets == 0:  # the toolkit scores an empty subset 0; say it is empty instead
+            rows.append(f"| {k} | 0 | n/a | n/a | n/a | n/a |")
+            continue
         rows.append(f"| {k} | {b.n_targets} | {_f(b.ar)} | {_f(b.ar_vsd)} | {_f(b.ar_mssd)} | {_f(b.ar_mspd)} |")
     return rows
 
@@ -130,7 +133,7 @@ def markdown_report(result: Any, plots: dict[str, str]) -> str:
     s, e, t = result.scores, result.errors, result.mean_timings_s
     seg = result.segmentation
     L = [f"# {result.label} on {result.dataset} ({result.config.split})", ""]
-    L += ["| AR | AR_VSD | AR_MSSD | AR_MSPD | mAP (segm) | AP50 | targets | estimates | images | s / image |",
+    L += ["| AR | AR_VSD | AR_MSSD | AR_MSPD | mAP (segm) | AP50 | valid GT | estimates (top-n) | images | s / image |",
           "|---|---|---|---|---|---|---|---|---|---|",
           f"| {_f(s.ar)} | {_f(s.ar_vsd)} | {_f(s.ar_mssd)} | {_f(s.ar_mspd)} | {_f(result.map)} | "
           f"{_f(seg.ap50) if seg is not None and seg.ap50 >= 0 else 'n/a'} | {s.n_targets} | {s.n_estimates} | "

@@ -39,6 +39,21 @@ from zeropose.discovery.base import Proposal
 from zeropose.errors import BackendLoadError
 
 MODES = ("everything", "grid")
+def undo_pil_patch() -> None:
+    """ultralytics replaces ``PIL.Image.open`` process-wide with a wrapper that, on an image it
+    cannot identify, tries to install and import ``pi-heif``; that turns a plain "not an image"
+    error elsewhere in the process (e.g. the service's upload checks) into an ImportError.
+    Put PIL's own function back."""
+    import sys
+
+    patches = sys.modules.get("ultralytics.utils.patches")
+    original = getattr(patches, "_image_open", None)
+    if original is not None:
+        from PIL import Image
+
+        Image.open = original
+
+
 _EXPECTED = "a FastSAM checkpoint (.pt saved by ultralytics: FastSAM-s.pt / FastSAM-x.pt, a 1-class YOLOv8-seg model)"
 
 
@@ -92,6 +107,7 @@ class FastSAMBackend:
         torch = import_optional("torch", "fastsam")
         import_optional("torchvision", "fastsam")
         fastsam_mod = import_optional("ultralytics.models.fastsam", "fastsam")
+        undo_pil_patch()
         self._torch = torch
         self._device = torch_device(torch, device, "fastsam")
 

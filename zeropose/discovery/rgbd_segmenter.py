@@ -5,7 +5,7 @@ Pipeline (deterministic, CPU, no learned weights):
 1. back-project the depth (K given) and estimate per-pixel normals;
 2. fit the dominant support plane with a seeded RANSAC and remove its pixels (only when the
    plane is large); large planes parallel to it (a table top above the floor) make a second
-   support hypothesis, and steps 3-5 run for each hypothesis;
+   support hypothesis, and steps 3-5 run for it too (on ``support_scales``);
 3. cut the remaining valid-depth pixels at depth discontinuities (a jump larger than
    ``max(jump_mm, jump_rel * z)`` between 4-neighbours), and optionally at normal
    discontinuities and at colour edges (Canny on a Lab image);
@@ -78,6 +78,9 @@ class RGBDSegmenterConfig:
     max_support_planes: int = 3
     support_min_fraction: float = 0.05
     support_max_tilt_deg: float = 10.0
+    # indices into ``scales`` run for that hypothesis (the normal-cut "faces" scale mostly cuts
+    # objects off their support by itself); the grouping runs when the last scale does
+    support_scales: tuple[int, ...] = (0, 1, 3)
     seed: int = 0
     # normals and colour
     depth_smooth_px: int = 5
@@ -714,7 +717,7 @@ class RGBDSegmenter:
         """rgb (H, W, 3) uint8, depth_mm (H, W) float mm (0 = missing), K (3, 3) -> proposals.
 
         Masks are (H, W) bool; every proposal has at least ``min_area`` pixels and at most
-        ``max_area_fraction`` of the image. Order: scale by scale, then by label.
+        ``max_area_fraction`` of the image. Order: by score, best first (ties: larger first).
         """
         cfg = self.config
         depth = check_shape("depth_mm", depth_mm, (None, None)).astype(np.float32)
@@ -763,7 +766,7 @@ class RGBDSegmenter:
         regions: list[_Region] = []
         seen: dict = {}
         ring = np.ones((5, 5), np.uint8)
-        for plane_mask in hypotheses:
+        for i_hyp, plane_mask in enumerate(hypotheses):
             fg = valid & ~plane_mask
             fg_p = _pad(fg)
             take = None
@@ -771,6 +774,8 @@ class RGBDSegmenter:
                 take = _soft_take(fg, ~valid | plane_mask, lab_img, cfg.soft_grow_px, cfg.soft_colour_tol)
             boundaries: dict[tuple[float, float], np.ndarray] = {}
             for i_scale, scale in enumerate(cfg.scales):
+                if i_hyp > 0 and i_scale not in cfg.support_scales:
+                    continue
                 key = (scale.jump_mm, scale.jump_rel)
                 depth_cut, max_gap_p = jumps[key]
                 if key not in boundaries:
@@ -799,6 +804,9 @@ class RGBDSegmenter:
                     regions.extend(_merge_regions(labels, n, feats, depth, max_gap, boundary, cfg, slices))
 
         regions = _dedupe(regions, cfg.dedupe_iou)
+        # best first, so that a caller keeping the first k keeps the most object-like
+        order = sorted(range(len(regions)), key=lambda i: (-regions[i].score, -int(regions[i].crop.sum()), i))
+        regions = [regions[i] for i in order]
         masks = np.zeros((len(regions), h, w), dtype=bool)
         for mask, r in zip(masks, regions):
             ch, cw = r.crop.shape

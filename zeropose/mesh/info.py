@@ -152,6 +152,7 @@ def write_models_info(infos: dict[int, ModelInfo], path: str | Path) -> Path:
     data = {str(int(k)): infos[k].to_bop() for k in sorted(infos, key=int)}
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=path.name, suffix=".tmp", dir=path.parent)
+    os.chmod(tmp, 0o644)  # mkstemp makes 0600; a models_info.json is meant to be shared
     try:
         with os.fdopen(fd, "w") as f:
             json.dump(data, f, indent=2)

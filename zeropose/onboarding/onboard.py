@@ -51,11 +51,20 @@ def template_intrinsics(radius: float, distance: float, size: int, fill: float) 
     return np.array([[f, 0.0, c], [0.0, f, c], [0.0, 0.0, 1.0]])
 
 
-def _sample_surface(mesh, n: int, seed: int) -> np.ndarray:
+def _sample_surface(mesh, n: int, seed: int, with_color: bool) -> tuple[np.ndarray, np.ndarray]:
+    """(n, 3) float32 surface points and (n, 3) uint8 colours ((0, 3) without colours)."""
     import trimesh
 
+    none = np.zeros((0, 3), np.uint8)
+    if with_color:
+        try:
+            pts, _, col = trimesh.sample.sample_surface(mesh, n, seed=seed, sample_color=True)
+            if col is not None and len(col) == len(pts):
+                return np.asarray(pts, dtype=np.float32), np.asarray(col, dtype=np.uint8)[:, :3].copy()
+        except (ValueError, IndexError, AttributeError, TypeError):
+            pass
     pts, _ = trimesh.sample.sample_surface(mesh, n, seed=seed)
-    return np.asarray(pts, dtype=np.float32)
+    return np.asarray(pts, dtype=np.float32), none
 
 
 def _subsample(points: np.ndarray, cap: int, seed: int) -> np.ndarray:
@@ -147,7 +156,7 @@ def onboard_timed(
         )
         if progress is not None:
             progress(i + 1, R)
-    model_points = _sample_surface(model.mesh, config.model_points, config.seed)
+    model_points, model_colors = _sample_surface(model.mesh, config.model_points, config.seed, bool(getattr(model, "has_color", False)))
     t_geo = time.perf_counter() - tg
 
     meta = {
@@ -171,6 +180,7 @@ def onboard_timed(
         patch_valid=np.ascontiguousarray(emb.patch_valid, dtype=bool),
         geometric=tuple(geometric),
         model_points=model_points,
+        model_colors=model_colors,
         visual_backend=visual.name,
         visual_version=visual.version,
         meta=meta,

@@ -26,7 +26,7 @@ class TemplateStoreError(ValueError):
     """A blob that is not a readable template set of a supported schema."""
 
 
-_ARRAY_FIELDS = ("cam_from_model", "K", "crops_rgb", "crops_mask", "mask_area", "image_emb", "patch_emb", "patch_valid", "model_points")
+_ARRAY_FIELDS = ("cam_from_model", "K", "crops_rgb", "crops_mask", "mask_area", "image_emb", "patch_emb", "patch_valid", "model_points", "model_colors")
 _INFO_ARRAYS = ("center", "min", "size")
 
 

@@ -21,7 +21,8 @@ class TemplateSet:
       bool, S = crop size (224). mask_area: (R,) int64 template mask pixels at render size.
     image_emb: (R, C) float32; patch_emb: (R, P, C) float16 (stored half precision);
       patch_valid: (R, P) bool. geometric: R geometric embeddings (viewpoint-filtered clouds
-      in the model frame scaled by 1/r_O). model_points: (N, 3) float32 mm surface samples.
+      in the model frame scaled by 1/r_O). model_points: (N, 3) float32 mm surface samples;
+      model_colors: (N, 3) uint8 their colours, or (0, 3) when the model has none.
     info: the mesh's :class:`zeropose.mesh.ModelInfo`. meta: JSON-able provenance (config,
       backend names and versions, mesh hash, units).
     """
@@ -39,6 +40,7 @@ class TemplateSet:
     patch_valid: np.ndarray
     geometric: tuple[GeometricEmbedding, ...]
     model_points: np.ndarray
+    model_colors: np.ndarray
     visual_backend: str
     visual_version: str
     meta: dict
@@ -61,6 +63,10 @@ class TemplateSet:
                 f"TemplateSet needs R={R} crops, patch embeddings and geometric embeddings, got "
                 f"{len(self.crops_rgb)}, {len(self.patch_emb)}, {len(self.geometric)}"
             )
+
+    @property
+    def has_colors(self) -> bool:
+        return len(self.model_colors) == len(self.model_points) and len(self.model_colors) > 0
 
     @property
     def num_templates(self) -> int:

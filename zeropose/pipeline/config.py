@@ -15,22 +15,38 @@ class PipelineConfig:
     score_threshold: minimum image-level cosine for a proposal to get an object id.
     nms_iou: mask NMS threshold (the paper: 0.25). suppress_parts: beyond the paper, a proposal
       lying more than this fraction inside a better-scored one is dropped as a part (1 = off).
+    nms_stage: "discovery" (the paper: NMS on the association score) or "revised" (after
+      orientation, on the revised score, whose visibility term ranks a whole object above its parts).
+      With "revised", near-duplicates (IoU > ``pre_nms_iou``) are dropped first and at most
+      ``max_oriented`` candidates (best discovery score first) go on to orientation.
     pose_nms_frac: two instances of one object whose posed centres are closer than this x
       diameter are one object; the one with the better score x depth fit stays (0 = off). top_k: candidate viewpoints per instance.
     gate_3d / gate_tolerance: reject an id whose diameter (x (1 + tolerance)) cannot hold the
       proposal's lifted points. viewpoint_filtering: register against the top-k templates'
       partial clouds (True, the paper) or the whole model cloud (ablation).
+    good_chamfer_voxels / max_candidates: beyond the paper, when the best of the top-k
+      candidates leaves a Chamfer distance above this many fine voxels, the next templates in
+      patch-score order are tried, k at a time, up to ``max_candidates`` (top_k = no expansion).
     orientation_prior: also try each candidate template's rotation (translation from the
       scene centroid) as a registration hypothesis. depth_fit_tol_mm: tolerance of the depth
       fit measure (a fraction of the diameter is used when larger: ``depth_fit_tol_frac``).
-    min_depth_fit: instances whose pose fits worse are dropped (0 keeps all).
+    min_quality: beyond the paper, an instance whose pose quality (depth fit x silhouette fit x
+      mask coverage, see :class:`PoseEstimate`) is below this is dropped (0 keeps all);
+      quality_weight blends it into the final score: score x (1 - w + w x quality).
+    max_misses_per_object: after this many rejected instances in a row for one object, its
+      remaining (lower-scored) proposals are not registered (bounds the time per frame).
+    verify_flips: beyond the paper, also try the pose turned 180 degrees about each model axis
+      (ICP-refined) and keep whichever explains depth (+ ``colour_weight`` x colour) best.
     """
 
     visual_backend: str = "handcrafted"
     proposal_backend: str = "rgbd"
-    score_threshold: float = 0.5
+    score_threshold: float = 0.7
     nms_iou: float = 0.25
     suppress_parts: float = 0.7
+    nms_stage: str = "revised"
+    pre_nms_iou: float = 0.7
+    max_oriented: int = 32
     pose_nms_frac: float = 0.3
     top_k: int = 5
     max_instances: int = 50
@@ -39,11 +55,17 @@ class PipelineConfig:
     gate_tolerance: float = 0.25
     viewpoint_filtering: bool = True
     orientation_prior: bool = True
+    good_chamfer_voxels: float = 1.0
+    max_candidates: int = 10
     weights: ScoreWeights = field(default_factory=ScoreWeights)
     max_scene_points: int = 4000
     depth_fit_tol_mm: float = 10.0
     depth_fit_tol_frac: float = 0.05
-    min_depth_fit: float = 0.0
+    min_quality: float = 0.25
+    quality_weight: float = 0.5
+    max_misses_per_object: int = 6
+    verify_flips: bool = True
+    colour_weight: float = 0.5
     min_score: float = 0.0
     registration: RegistrationConfig = field(default_factory=RegistrationConfig)
     seed: int = 0
@@ -51,6 +73,8 @@ class PipelineConfig:
     def __post_init__(self) -> None:
         if not 0 <= self.nms_iou <= 1:
             raise ValueError(f"nms_iou must be in [0, 1], got {self.nms_iou}")
+        if self.nms_stage not in ("discovery", "revised"):
+            raise ValueError(f"nms_stage must be 'discovery' or 'revised', got {self.nms_stage!r}")
         if self.top_k < 1:
             raise ValueError(f"top_k must be >= 1, got {self.top_k}")
         if self.max_instances < 1:

@@ -19,7 +19,8 @@ from zeropose.geometry.transforms import apply_transform
 from zeropose.orientation.patch_matching import patch_scores, top_k
 from zeropose.orientation.scoring import revise_score, visibility_estimate
 from zeropose.pipeline.config import PipelineConfig
-from zeropose.pipeline.fit import depth_fit
+from zeropose.pipeline.fit import depth_fit, silhouette_support
+from zeropose.pipeline.verify import verify_pose
 from zeropose.pipeline.frame import Frame
 from zeropose.pipeline.results import FrameResult, Instance, PoseEstimate, StageTimings
 from zeropose.registration.embedding import compute_geometric_embedding
@@ -127,14 +128,25 @@ class Estimator:
                         continue
                 cands.append(_Candidate(p.mask, int(n), score, int(assoc.object_template_index[i, n]), i))
                 break
-        if not cands:
-            return [], emb, len(proposals)
-        stack = np.stack([c.mask for c in cands])
-        scores = np.array([c.score for c in cands])
+        if cands and cfg.nms_stage == "discovery":
+            cands = self._suppress(cands, np.array([c.score for c in cands]), cfg)
+        elif cands:
+            # near-duplicates go now (cheap); parts vs wholes are settled on the revised score
+            scores = np.array([c.score for c in cands])
+            keep = mask_nms(np.stack([c.mask for c in cands]), scores, cfg.pre_nms_iou)
+            cands = [cands[k] for k in keep[: cfg.max_oriented]]
+        return cands, emb, len(proposals)
+
+    @staticmethod
+    def _suppress(items: list, scores: np.ndarray, cfg: PipelineConfig) -> list:
+        """Mask NMS (IoU ``nms_iou``) then part suppression, best score first."""
+        if not items:
+            return items
+        stack = np.stack([it.mask if isinstance(it, _Candidate) else it[0].mask for it in items])
         keep = mask_nms(stack, scores, cfg.nms_iou)
         if cfg.suppress_parts < 1.0:
             keep = keep[suppress_contained(stack[keep], scores[keep], cfg.suppress_parts)]
-        return [cands[k] for k in keep], emb, len(proposals)
+        return [items[k] for k in keep]
 
     def _full_model_embedding(self, ts: Any, cfg: PipelineConfig):
         key = (ts.object_id, id(ts), cfg.registration)
@@ -182,7 +194,7 @@ class Estimator:
         # Discovery
         t0 = time.perf_counter()
         if masks is None:
-            cands, _, n_props = self._discover(frame, sets, cfg, timing)
+            cands, emb, n_props = self._discover(frame, sets, cfg, timing)
         else:
             pos = {ts.object_id: i for i, ts in enumerate(sets)}
             cands = []
@@ -195,19 +207,24 @@ class Estimator:
                 if m.sum() >= 16:
                     cands.append(_Candidate(m, pos[oid], 1.0, 0, j))
             n_props = len(masks)
+            emb = None
         t_disc = time.perf_counter() - t0
 
         # Orientation
         t1 = time.perf_counter()
         oriented = []
         if cands:
-            emb = self._embed_masks(frame.rgb, [c.mask for c in cands])
-            for ci, c in enumerate(cands):
+            if masks is None and emb is not None:
+                emb_idx = [c.proposal_index for c in cands]
+            else:
+                emb = self._embed_masks(frame.rgb, [c.mask for c in cands])
+                emb_idx = list(range(len(cands)))
+            for c, ei in zip(cands, emb_idx):
                 ts = sets[c.object_pos]
-                sp = patch_scores(emb.patches[ci], emb.patch_valid[ci], ts.patch_emb, ts.patch_valid)
-                k_idx = top_k(sp, cfg.top_k)
+                sp = patch_scores(emb.patches[ei], emb.patch_valid[ei], ts.patch_emb, ts.patch_valid)
+                k_idx = top_k(sp, len(sp))  # full ranking; the first top_k are the candidates
                 best = int(k_idx[0])
-                disc_score = c.score if masks is None else float(np.dot(emb.image[ci], ts.image_emb[best]))
+                disc_score = c.score if masks is None else float(np.dot(emb.image[ei], ts.image_emb[best]))
                 obs = frame.depth_mm[c.mask]
                 obs = obs[obs > 0]
                 vis = 0.0
@@ -219,6 +236,8 @@ class Estimator:
                     )
                 score = revise_score(disc_score, float(sp[best]), vis, cfg.weights)
                 oriented.append((c, k_idx, float(sp[best]), vis, score, disc_score))
+        if oriented and masks is None and cfg.nms_stage == "revised":
+            oriented = self._suppress(oriented, np.array([o[4] for o in oriented]), cfg)
         oriented.sort(key=lambda o: -o[4])
         oriented = [o for o in oriented if o[4] >= cfg.min_score][: cfg.max_instances]
         t_orient = time.perf_counter() - t1
@@ -226,15 +245,23 @@ class Estimator:
         # Registration
         t2 = time.perf_counter()
         instances = []
+        misses: dict[int, int] = {}
         for c, k_idx, sp_best, vis, score, disc_score in oriented:
+            if misses.get(c.object_pos, 0) >= cfg.max_misses_per_object:
+                continue
             ts = sets[c.object_pos]
             pose = self._register(frame, c, ts, k_idx, cfg)
-            if pose is not None and pose.depth_fit < cfg.min_depth_fit:
+            rejected = pose is None or pose.quality < cfg.min_quality
+            if rejected and masks is None:  # given masks are objects by the caller's word: keep them
+                misses[c.object_pos] = misses.get(c.object_pos, 0) + 1
                 continue
+            misses[c.object_pos] = 0
+            quality = pose.quality if pose is not None else 0.0
+            final = score * (1.0 - cfg.quality_weight + cfg.quality_weight * quality)
             ys, xs = np.nonzero(c.mask)
             bbox = (int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1))
             instances.append(
-                Instance(ts.object_id, score, c.mask, bbox, pose, discovery_score=disc_score, patch_score=sp_best, visibility=vis)
+                Instance(ts.object_id, final, c.mask, bbox, pose, discovery_score=disc_score, patch_score=sp_best, visibility=vis)
             )
         instances = _dedup_poses(instances, {ts.object_id: ts for ts in sets}, cfg.pose_nms_frac)
         t_reg = time.perf_counter() - t2
@@ -245,39 +272,66 @@ class Estimator:
         )
         return FrameResult(tuple(instances), timings, self.backends, n_props)
 
+    @staticmethod
+    def _priors(pts: np.ndarray, ts: Any, batch: list[int]) -> list[np.ndarray]:
+        """Orientation priors: each template's rotation, placed at the scene points' median."""
+        centroid = np.median(pts, axis=0).astype(np.float64)
+        out = []
+        for k in batch:
+            emb = ts.geometric[k]
+            R = ts.cam_from_model[k][:3, :3]
+            model_centroid = np.asarray(emb.fine_points, np.float64).mean(axis=0) / emb.scale
+            T = np.eye(4)
+            T[:3, :3] = R
+            T[:3, 3] = centroid - R @ model_centroid
+            out.append(T)
+        return out
+
     def _register(self, frame: Frame, c: _Candidate, ts: Any, k_idx: np.ndarray, cfg: PipelineConfig) -> PoseEstimate | None:
         pts = backproject(frame.depth_mm, frame.K, c.mask)
         pts = _subsample(pts, cfg.max_scene_points, cfg.seed)
-        if cfg.viewpoint_filtering:
-            cand_idx = [int(k) for k in k_idx]
-            candidates = [ts.geometric[k] for k in cand_idx]
+        if not cfg.viewpoint_filtering:
+            try:
+                res = register(pts, [self._full_model_embedding(ts, cfg)], ts.radius, cfg.registration)
+            except RegistrationError:
+                return None
+            chosen = int(k_idx[0])
         else:
-            cand_idx = [int(k_idx[0])]
-            candidates = [self._full_model_embedding(ts, cfg)]
-        priors = None
-        if cfg.orientation_prior and len(pts):
-            centroid = np.median(pts, axis=0).astype(np.float64)
-            priors = []
-            for k, emb in zip(cand_idx, candidates):
-                R = ts.cam_from_model[k][:3, :3]
-                model_centroid = np.asarray(emb.fine_points, np.float64).mean(axis=0) / emb.scale
-                T = np.eye(4)
-                T[:3, :3] = R
-                T[:3, 3] = centroid - R @ model_centroid
-                priors.append(T)
-        try:
-            res = register(pts, candidates, ts.radius, cfg.registration, initial_cam_from_model=priors)
-        except RegistrationError:
-            return None
+            res, chosen = None, int(k_idx[0])
+            good = cfg.good_chamfer_voxels * cfg.registration.fine_voxel * (ts.radius if cfg.registration.normalize else 1.0)
+            budget = max(cfg.top_k, min(cfg.max_candidates, len(k_idx)))
+            for start in range(0, budget, cfg.top_k):
+                batch = [int(k) for k in k_idx[start : min(start + cfg.top_k, budget)]]
+                priors = self._priors(pts, ts, batch) if cfg.orientation_prior else None
+                try:
+                    r = register(pts, [ts.geometric[k] for k in batch], ts.radius, cfg.registration, initial_cam_from_model=priors)
+                except RegistrationError:
+                    break
+                if res is None or r.chamfer_mm < res.chamfer_mm:
+                    res, chosen = r, batch[r.best_index]
+                if res.chamfer_mm <= good:
+                    break
+            if res is None:
+                return None
         tol = max(cfg.depth_fit_tol_mm, cfg.depth_fit_tol_frac * ts.diameter)
-        fit = depth_fit(res.cam_from_model, ts.model_points, frame.depth_mm, frame.K, tol)
+        T = res.cam_from_model
+        if cfg.verify_flips:
+            inliers = pts[res.inlier_mask] if len(res.inlier_mask) == len(pts) else pts
+            hyp = verify_pose(T, _subsample(inliers, 1500, cfg.seed), ts.model_points, ts.model_colors if ts.has_colors else None,
+                              ts.info.center, frame.rgb, frame.depth_mm, frame.K, tol, cfg.colour_weight)
+            T, fit = hyp.cam_from_model, hyp.depth_fit
+        else:
+            fit = depth_fit(T, ts.model_points, frame.depth_mm, frame.K, tol)
+        support, coverage = silhouette_support(T, ts.model_points, frame.depth_mm, frame.K, tol, mask=c.mask)
         return PoseEstimate(
-            cam_from_model=res.cam_from_model,
+            cam_from_model=T,
             depth_fit=fit,
+            silhouette_fit=support,
+            mask_coverage=coverage,
             chamfer_mm=float(res.chamfer_mm),
             depth_fit_tol_mm=float(tol),
-            template_index=cand_idx[res.best_index] if cfg.viewpoint_filtering else int(k_idx[0]),
-            viewpoint_candidates=tuple(int(k) for k in k_idx),
+            template_index=chosen,
+            viewpoint_candidates=tuple(int(k) for k in k_idx[: cfg.top_k]),
         )
 
 

@@ -73,3 +73,55 @@ def depth_fit(
         return 0.0
     agree = np.abs(z_obs - z_model) <= tol_mm
     return float((agree & judged).sum() / judged.sum())
+
+
+def silhouette_support(
+    cam_from_model: np.ndarray,
+    model_points: np.ndarray,
+    depth_mm: np.ndarray,
+    K: np.ndarray,
+    tol_mm: float,
+    ring_px: int = 3,
+    mask: np.ndarray | None = None,
+) -> float | tuple[float, float]:
+    """Fraction (0..1) of the posed model's outer silhouette ring where the observation shows a
+    depth jump (background behind, an occluder in front, or missing depth), as a real object's
+    outline does; a pose fitted into the middle of a larger surface (a box face laid into a
+    table top) has no jump around it and scores low. 0 when nothing projects into the image.
+    With ``mask`` (H, W) bool (the instance's mask) it also returns the mask coverage: the
+    fraction of the mask's pixels that the posed model's silhouette covers.
+
+    cam_from_model (4, 4); model_points (N, 3) float32 mm; depth_mm (H, W) float32 (0 = missing).
+    """
+    import cv2
+
+    depth = check_shape("depth_mm", depth_mm, (None, None))
+    H, W = depth.shape
+    pts = apply_transform(cam_from_model, np.asarray(model_points, dtype=np.float64))
+    vis, uv = visible_points(pts, K, (W, H), tol_mm)
+    if vis.sum() < 10:
+        return (0.0, 0.0) if mask is not None else 0.0
+    u, v, z = uv[vis, 0], uv[vis, 1], pts[vis, 2]
+    zimg = np.zeros((H, W), np.float32)
+    order = np.argsort(-z)  # nearest written last
+    zimg[v[order], u[order]] = z[order]
+    occ = (zimg > 0).astype(np.uint8)
+    span = np.ptp(np.stack([u, v], 1), axis=0) + 1
+    gap = max(1, int(np.ceil(np.sqrt(span[0] * span[1] / max(len(u), 1)))))
+    kernel = np.ones((2 * gap + 1, 2 * gap + 1), np.uint8)
+    sil = cv2.morphologyEx(occ, cv2.MORPH_CLOSE, kernel)
+    # model depth spread over the silhouette and just beyond it (max over -z = nearest surface)
+    neg = np.where(zimg > 0, -zimg, -np.float32(1e9))
+    near = -cv2.dilate(neg, np.ones((2 * (gap + ring_px) + 1,) * 2, np.uint8))
+    ring = cv2.dilate(sil, np.ones((2 * ring_px + 1,) * 2, np.uint8)).astype(bool) & ~sil.astype(bool)
+    ring &= near < 1e8
+    coverage = 0.0
+    if mask is not None:
+        m = np.asarray(mask, bool)
+        coverage = float((m & sil.astype(bool)).sum() / max(m.sum(), 1))
+    if ring.sum() < 10:
+        return (0.0, coverage) if mask is not None else 0.0
+    obs = depth[ring]
+    zm = near[ring]
+    jump = (obs <= 0) | (np.abs(obs - zm) > tol_mm)
+    return (float(jump.mean()), coverage) if mask is not None else float(jump.mean())

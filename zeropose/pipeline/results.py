@@ -15,6 +15,9 @@ class PoseEstimate:
     depth_fit: fraction (0..1) of the model's visible (z-buffered) points at this pose whose
       depth agrees with the observed depth within ``depth_fit_tol_mm``.
     chamfer_mm: mean distance (mm) from the observed object points to the posed model points.
+    silhouette_fit: fraction (0..1) of the posed model's outline where the observed depth jumps,
+      as around a real object (low when the pose is laid into the middle of a larger surface).
+    mask_coverage: fraction (0..1) of the instance mask covered by the posed model's silhouette.
     """
 
     cam_from_model: np.ndarray
@@ -22,7 +25,16 @@ class PoseEstimate:
     chamfer_mm: float
     depth_fit_tol_mm: float
     template_index: int  # the chosen template (viewpoint) of the object's TemplateSet
-    viewpoint_candidates: tuple[int, ...] = ()  # the top-k templates that were tried
+    # the top-k templates by patch score; when none of them fits well the next ones are tried
+    # too (``PipelineConfig.max_candidates``), so ``template_index`` may lie outside them
+    viewpoint_candidates: tuple[int, ...] = ()
+    silhouette_fit: float = 0.0
+    mask_coverage: float = 0.0
+
+    @property
+    def quality(self) -> float:
+        """One 0..1 acceptance figure: depth fit x silhouette fit x mask coverage."""
+        return float(self.depth_fit * self.silhouette_fit * self.mask_coverage)
 
     @property
     def R(self) -> np.ndarray:

@@ -20,8 +20,9 @@ from zeropose.registration.rigid import estimate_rigid_weighted
 
 @dataclass(frozen=True)
 class IcpResult:
-    """``target_from_source`` (4, 4) float64; ``fitness`` = fraction of source points with a
-    correspondence under the last cut; ``rmse`` over those; ``iterations`` run."""
+    """``target_from_source`` (4, 4) float64; ``fitness``: fraction of source points with a
+    correspondence under the cut at the last matching step, ``rmse`` over those (both measured
+    before that step's update); ``iterations`` run."""
 
     target_from_source: np.ndarray
     fitness: float
@@ -29,7 +30,7 @@ class IcpResult:
     iterations: int
 
 
-def _skew_solve_point_to_plane(s: np.ndarray, q: np.ndarray, n: np.ndarray, w: np.ndarray) -> np.ndarray:
+def _point_to_plane_step(s: np.ndarray, q: np.ndarray, n: np.ndarray, w: np.ndarray) -> np.ndarray:
     """Linearised point-to-plane step: (4, 4) increment for current source ``s``, targets ``q``."""
     a = np.concatenate([np.cross(s, n), n], axis=1)  # (M, 6)
     b = -np.einsum("ij,ij->i", s - q, n)
@@ -108,11 +109,11 @@ def icp(
         ok = np.isfinite(d)
         if ok.sum() < 6:
             break
-        d, j, s_ok, c_ok = d[ok], j[ok], src[ok], cur[ok]
+        d, j, c_ok = d[ok], j[ok], cur[ok]
         w = (1.0 - (d / cut) ** 2) ** 2 + 1e-9
         fitness, rmse = float(ok.mean()), float(np.sqrt(np.mean(d**2)))
         if target_normals is not None:
-            dT = _skew_solve_point_to_plane(c_ok, tgt[j], target_normals[j], w)
+            dT = _point_to_plane_step(c_ok, tgt[j], target_normals[j], w)
             T = dT @ T
         else:
             dT = estimate_rigid_weighted(c_ok, tgt[j], w)

@@ -19,7 +19,13 @@ def voxel_downsample(points: np.ndarray, voxel: float) -> np.ndarray:
     if len(pts) == 0:
         return np.zeros((0, 3))
     keys = np.floor(pts / voxel).astype(np.int64)
-    _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
+    keys -= keys.min(axis=0)
+    span = keys.max(axis=0) + 1
+    if np.prod(span.astype(np.float64)) < 2**62:  # one int64 per voxel, same lexicographic order
+        flat = (keys[:, 0] * span[1] + keys[:, 1]) * span[2] + keys[:, 2]
+        _, inverse, counts = np.unique(flat, return_inverse=True, return_counts=True)
+    else:  # pragma: no cover - absurd extents
+        _, inverse, counts = np.unique(keys, axis=0, return_inverse=True, return_counts=True)
     inverse = inverse.reshape(-1)
     out = np.zeros((len(counts), 3))
     for d in range(3):

@@ -6,16 +6,17 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial.distance import cdist
 
 from zeropose.geometry.checks import check_shape
-from zeropose.registration.rigid import estimate_rigid_batch, estimate_rigid_weighted
+from zeropose.registration.rigid import estimate_rigid_weighted, rigid_from_triplets
 
 
-def match_features(feat_a: np.ndarray, feat_b: np.ndarray) -> np.ndarray:
+def match_features(feat_a: np.ndarray, feat_b: np.ndarray, k: int = 1) -> np.ndarray:
     """Nearest-neighbour feature matches in both directions, deduplicated.
 
     ``feat_a`` (Na, D), ``feat_b`` (Nb, D) float. Returns pairs (C, 2) int64 ``(i_a, i_b)``
-    sorted lexicographically: every a's nearest b and every b's nearest a (mutual pairs once).
+    sorted lexicographically: each a's ``k`` nearest b and each b's ``k`` nearest a.
     """
     fa = check_shape("feat_a", feat_a, (None, None)).astype(np.float32)
     fb = check_shape("feat_b", feat_b, (None, fa.shape[1])).astype(np.float32)
@@ -23,8 +24,15 @@ def match_features(feat_a: np.ndarray, feat_b: np.ndarray) -> np.ndarray:
         return np.zeros((0, 2), dtype=np.int64)
     # einsum, not matmul: multithreaded BLAS is far slower for these sizes on a busy CPU
     d2 = (fa * fa).sum(1)[:, None] + (fb * fb).sum(1)[None, :] - 2.0 * np.einsum("id,jd->ij", fa, fb)
-    ab = np.stack([np.arange(len(fa)), np.argmin(d2, axis=1)], axis=1)
-    ba = np.stack([np.argmin(d2, axis=0), np.arange(len(fb))], axis=1)
+    ka, kb = min(k, len(fb)), min(k, len(fa))
+    if k == 1:
+        nb = np.argmin(d2, axis=1)[:, None]
+        na = np.argmin(d2, axis=0)[None, :]
+    else:
+        nb = np.argsort(d2, axis=1, kind="stable")[:, :ka]  # (Na, ka)
+        na = np.argsort(d2, axis=0, kind="stable")[:kb, :]  # (kb, Nb)
+    ab = np.stack([np.repeat(np.arange(len(fa)), ka), nb.reshape(-1)], axis=1)
+    ba = np.stack([na.T.reshape(-1), np.repeat(np.arange(len(fb)), kb)], axis=1)
     return np.unique(np.concatenate([ab, ba]).astype(np.int64), axis=0)
 
 
@@ -46,14 +54,6 @@ class RansacResult:
         return int(self.inliers.sum())
 
 
-def _pick_in_rows(rows: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-    """For each boolean row (B, C) pick one True column uniformly; returns (cols (B,), has_any (B,))."""
-    cnt = rows.sum(axis=1)
-    target = np.floor(rng.random(len(rows)) * cnt)
-    cols = np.argmax(np.cumsum(rows, axis=1) > target[:, None], axis=1)
-    return cols, cnt > 0
-
-
 def ransac_rigid(
     src: np.ndarray,
     dst: np.ndarray,
@@ -62,7 +62,7 @@ def ransac_rigid(
     max_iterations: int = 2000,
     confidence: float = 0.999,
     edge_ratio: float = 0.9,
-    batch: int = 256,
+    batch: int = 512,
     seed: int = 0,
     refine_steps: int = 3,
     num_alternatives: int = 0,
@@ -72,20 +72,23 @@ def ransac_rigid(
     """Rigid ``dst_from_src`` from putative matches ``src[i] <-> dst[i]`` (C, 3) float.
 
     Two matches are *compatible* when the distances between their source points and between
-    their destination points agree within ``edge_ratio`` and both exceed ``threshold``. Minimal
-    samples of 3 pairwise-compatible matches are drawn (the first weighted by its number of
-    compatible matches, then uniformly among the compatible ones), so a sample is all-inlier far
-    more often than with uniform draws. Each is scored by the truncated quadratic
-    ``sum max(0, 1 - r^2 / threshold^2)`` over all matches; sampling stops at
-    ``max_iterations`` samples or once ``confidence`` is reached (estimated from the best
-    hypothesis' inlier share among the compatible-sample space). A ``scorer`` mapping
-    rotations (B, 3, 3) and translations (B, 3) to scores (B,) (higher is better), e.g. a
-    geometric overlap, replaces the correspondence score; then all ``max_iterations`` samples
-    are drawn and the inlier refit is kept only if the scorer does not rate it lower. The winner is refitted on its
-    inliers (weighted SVD, ``refine_steps`` times). Up to ``num_alternatives`` runner-up
-    hypotheses, each differing from every better one by more than ``distinct_deg`` degrees or
-    ``2 * threshold`` in translation, come back too. Returns None when C < 3 or no three
-    matches are compatible. Deterministic given ``seed``.
+    their destination points agree within ``edge_ratio`` and both exceed ``threshold``.
+    Minimal samples are 3 pairwise-compatible matches: the first drawn with probability
+    proportional to its number of compatible matches, two more among those, kept if compatible
+    with each other (at most ``4 * max_iterations`` draws). A sample is then all-inlier far more
+    often than with uniform draws. A triangle-frame solver poses each sample.
+
+    Scoring: by default the truncated quadratic ``sum max(0, 1 - r^2 / threshold^2)`` over all
+    matches, stopping early once ``confidence`` is reached (classic bound from the best inlier
+    share; conservative for this sampler). A ``scorer`` mapping rotations (B, 3, 3) and
+    translations (B, 3) to scores (B,) (higher is better, e.g. a geometric overlap) replaces
+    it; then ``max_iterations`` samples are always drawn.
+
+    The winner is refitted on its match inliers (weighted SVD, up to ``refine_steps`` times;
+    with a ``scorer``, the refit is kept only if it scores no lower). Up to ``num_alternatives``
+    runner-up samples, each more than ``distinct_deg`` degrees or ``2 * threshold`` away from
+    every better one, come back too. Returns None when C < 3 or no sample is possible.
+    Deterministic given ``seed``.
     """
     src = check_shape("src", src, (None, 3)).astype(np.float64)
     dst = check_shape("dst", dst, (len(src), 3)).astype(np.float64)
@@ -94,31 +97,42 @@ def ransac_rigid(
         return None
     rng = np.random.default_rng(seed)
     thr2 = threshold * threshold
-    ls = np.linalg.norm(src[:, None, :] - src[None, :, :], axis=2)
-    ld = np.linalg.norm(dst[:, None, :] - dst[None, :, :], axis=2)
+    ls = cdist(src, src)
+    ld = cdist(dst, dst)
     lo, hi = np.minimum(ls, ld), np.maximum(ls, ld)
     compat = (lo >= edge_ratio * hi) & (lo > threshold)
     deg = compat.sum(axis=1)
     if deg.max() < 2:
         return None
     p_first = deg / deg.sum()
+    # compatible neighbours of each match, CSR-style, for O(1) uniform picks
+    nbr_ptr = np.concatenate([[0], np.cumsum(deg)])
+    nbr_idx = np.nonzero(compat)[1]
     best_score, best_R, best_t = -1.0, None, None
     pool_s: list[np.ndarray] = []
     pool_R: list[np.ndarray] = []
     pool_t: list[np.ndarray] = []
     drawn = 0
     needed = max_iterations
-    while drawn < min(max_iterations, needed):
+    attempts = 0
+    while drawn < min(max_iterations, needed) and attempts < 4 * max_iterations:
         b = min(batch, max_iterations - drawn)
-        drawn += b
+        attempts += b
         i = rng.choice(C, size=b, p=p_first)
-        j, ok = _pick_in_rows(compat[i], rng)
-        k, ok2 = _pick_in_rows(compat[i] & compat[j], rng)
-        ok &= ok2
+        u = rng.random((2, b))
+        j = nbr_idx[nbr_ptr[i] + (u[0] * deg[i]).astype(np.int64)]
+        k = nbr_idx[nbr_ptr[i] + (u[1] * deg[i]).astype(np.int64)]
+        ok = (j != k) & compat[j, k]  # j, k both compatible with i; need them compatible too
         if not ok.any():
             continue
+        drawn += int(ok.sum())
         idx = np.stack([i, j, k], axis=1)[ok]
-        R, t = estimate_rigid_batch(src[idx], dst[idx])
+        R, t = rigid_from_triplets(src[idx], dst[idx])
+        fin = np.isfinite(R).all(axis=(1, 2))
+        if not fin.all():
+            R, t = R[fin], t[fin]
+            if len(R) == 0:
+                continue
         if scorer is None:
             res = np.einsum("bij,cj->bci", R, src) + t[:, None, :] - dst[None]
             r2 = (res * res).sum(axis=2)  # (b', C)
@@ -127,7 +141,7 @@ def ransac_rigid(
             score = np.asarray(scorer(R, t), dtype=np.float64)
         m = int(np.argmax(score))
         if num_alternatives > 0:
-            top = np.argsort(-score, kind="stable")[: 4 * num_alternatives]
+            top = np.argpartition(-score, min(2 * num_alternatives, len(score)) - 1)[: 2 * num_alternatives]
             pool_s.append(score[top])
             pool_R.append(R[top])
             pool_t.append(t[top])
@@ -135,11 +149,7 @@ def ransac_rigid(
             best_score, best_R, best_t = float(score[m]), R[m], t[m]
             if scorer is not None:
                 continue
-            inl = r2[m] < thr2
-            # chance that a compatible sample is all-inlier ~ w_first * w_second * w_third
-            w1 = float(p_first[inl].sum())
-            w2 = float(inl.sum()) / max(float(deg[inl].mean()) if inl.any() else 1.0, 1.0)
-            w = w1 * min(w2, 1.0) ** 2
+            w = float((r2[m] < thr2).mean()) ** 3  # chance a uniform sample is all-inlier
             if w >= 1.0:
                 needed = 0
             elif w > 0:
@@ -170,18 +180,19 @@ def ransac_rigid(
 def _distinct(score, R, t, best: np.ndarray, n: int, max_deg: float, max_t: float) -> np.ndarray:
     """Up to n transforms (n, 4, 4) by decreasing score, each distinct from ``best`` and each other."""
     cos_lim = np.cos(np.radians(max_deg))
-    keep_R, keep_t = [best[:3, :3]], [best[:3, 3]]
-    out = []
+    keep_R = np.zeros((n + 1, 3, 3))
+    keep_t = np.zeros((n + 1, 3))
+    keep_R[0], keep_t[0] = best[:3, :3], best[:3, 3]
+    m = 1
     for i in np.argsort(-score, kind="stable"):
-        cos = [(np.trace(R[i].T @ kr) - 1.0) / 2.0 for kr in keep_R]
-        near = [c > cos_lim and np.linalg.norm(t[i] - kt) < max_t for c, kt in zip(cos, keep_t)]
-        if any(near):
+        cos = (np.einsum("ij,kij->k", R[i], keep_R[:m]) - 1.0) / 2.0  # trace(R_i^T R_k)
+        near = (cos > cos_lim) & (np.linalg.norm(keep_t[:m] - t[i], axis=1) < max_t)
+        if near.any():
             continue
-        keep_R.append(R[i])
-        keep_t.append(t[i])
-        T = np.eye(4)
-        T[:3, :3], T[:3, 3] = R[i], t[i]
-        out.append(T)
-        if len(out) >= n:
+        keep_R[m], keep_t[m] = R[i], t[i]
+        m += 1
+        if m > n:
             break
-    return np.array(out).reshape(-1, 4, 4)
+    out = np.tile(np.eye(4), (m - 1, 1, 1))
+    out[:, :3, :3], out[:, :3, 3] = keep_R[1:m], keep_t[1:m]
+    return out

@@ -5,12 +5,14 @@ Steps (all lengths scaled by ``1 / r_O`` when ``config.normalize``):
 1. mean-shift outlier removal on the scene points (bandwidth 1 = r_O), then removal of
    isolated points (neighbour count far under the median);
 2. scene embedding (coarse and fine levels, normals towards the camera, FPFH);
-3. per candidate: coarse FPFH matches -> seeded RANSAC + weighted SVD, then fine
-   feature-guided matching (ICP-like, shrinking radius) from that pose and from the optional
-   orientation prior; each hypothesis is scored by the one-sided Chamfer distance from the
-   scene to the posed candidate cloud, the candidate keeps its best;
+3. per candidate: coarse FPFH matches -> seeded RANSAC over pairwise-compatible triplets,
+   samples ranked by geometric overlap with the scene, best distinct ones refitted by weighted
+   SVD; then fine feature-guided matching (weighted SVD, shrinking radius) from each of them
+   and from the optional orientation prior; each hypothesis is scored by the one-sided Chamfer
+   distance from the scene to the posed candidate cloud, the candidate keeps its best;
 4. the candidate with the smallest Chamfer distance wins; optional ICP refinement
-   (point-to-plane by default) of the scene against its fine cloud (or the union of all).
+   (point-to-plane by default) of the scene against the union of the candidates' fine clouds
+   (all lie in the model frame) or the winner's alone.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ from zeropose.registration.density import density_inliers
 from zeropose.registration.distance_field import DistanceField
 from zeropose.registration.embedding import GeometricEmbedding, embed_scaled, embedding_scale
 from zeropose.registration.errors import RegistrationError
+from zeropose.registration.hypotheses import overlap_scorer, rank_by_overlap
 from zeropose.registration.icp import icp
 from zeropose.registration.meanshift import meanshift_inliers
 from zeropose.registration.pointcloud import subsample_indices
@@ -41,10 +44,12 @@ class RegistrationResult:
 
     ``cam_from_model`` (4, 4) float64, t in mm. ``best_index`` indexes the candidates.
     ``chamfer_mm``: mean distance from the (inlier, fine-level) scene points to the posed best
-    candidate after refinement; ``per_candidate_chamfer_mm`` the same per candidate before
-    refinement (inf when a candidate gave no hypothesis). ``inlier_mask`` (N,) bool over the
-    input scene points (kept by mean shift and the density filter). ``fitness``: fraction of those fine scene points within the
-    ICP cut of the posed candidate. ``hypothesis``: "ransac" or "prior", where the winner came from.
+    candidate after refinement; ``per_candidate_chamfer_mm`` the same per candidate (on a
+    subsample) before refinement, inf when a candidate gave no hypothesis. ``inlier_mask`` (N,)
+    bool over the input scene points (kept by mean shift and the density filter).
+    ``fitness``: fraction of the fine scene points within the ICP cut of the posed best
+    candidate. ``hypothesis``: where the winner came from: "ransac", "prior" or
+    "prior_centred" (the prior's rotation with centroids aligned).
     """
 
     cam_from_model: np.ndarray
@@ -74,6 +79,7 @@ def _check_candidates(candidates: Sequence[GeometricEmbedding], scale: float, co
 
 
 def _check_priors(priors, k: int, scale: float) -> list[np.ndarray | None]:
+    """Priors as scaled ``cam_from_model`` (4, 4) float64, or None, one per candidate."""
     if priors is None:
         return [None] * k
     if len(priors) != k:
@@ -90,30 +96,47 @@ def _check_priors(priors, k: int, scale: float) -> list[np.ndarray | None]:
     return out
 
 
-def _overlap_scorer(field: DistanceField, model_pts: np.ndarray, thr: float):
-    """RANSAC scorer: overlap of posed model points (P, 3) with the scene's distance field."""
-    pts = model_pts.astype(np.float64)
+def _scene_inliers(S: np.ndarray, config: RegistrationConfig) -> np.ndarray:
+    """Mask (N,) bool of scene points (N, 3), scaled units, kept by mean shift and density."""
+    mask = np.ones(len(S), dtype=bool)
+    if config.meanshift:
+        bw = config.meanshift_bandwidth
+        mask = meanshift_inliers(S, bw, keep_radius=config.meanshift_keep_factor * bw, seed=config.seed)
+    if config.density_filter and mask.any():
+        sub = np.flatnonzero(mask)
+        keep = density_inliers(S[sub], config.density_radius_factor * config.fine_voxel, config.density_min_fraction)
+        mask[sub[~keep]] = False
+    return mask
 
-    def score(R: np.ndarray, t: np.ndarray) -> np.ndarray:
-        moved = np.einsum("bij,pj->bpi", R, pts) + t[:, None, :]
-        d = field.query(moved)
-        return np.where(np.isfinite(d), np.clip(1.0 - (d / thr) ** 2, 0.0, None), 0.0).sum(axis=1)
 
-    return score
+def _ransac_hypotheses(c: GeometricEmbedding, scene: GeometricEmbedding, field: DistanceField | None,
+                       thr: float, i: int, config: RegistrationConfig) -> list[np.ndarray]:
+    """Up to ``hypotheses_per_candidate`` scene_from_model (4, 4) from coarse FPFH + RANSAC."""
+    if config.ransac_iterations == 0:
+        return []
+    pairs = match_features(c.coarse_fpfh, scene.coarse_fpfh, k=config.feature_matches)
+    scorer = None
+    if field is not None:
+        probe = c.coarse_points[subsample_indices(c.num_coarse, config.ransac_probe_points, config.seed + i)]
+        scorer = overlap_scorer(field, probe, thr)
+    rr = ransac_rigid(
+        c.coarse_points[pairs[:, 0]], scene.coarse_points[pairs[:, 1]], thr,
+        max_iterations=config.ransac_iterations, confidence=config.ransac_confidence,
+        edge_ratio=config.ransac_edge_ratio, batch=config.ransac_batch, seed=config.seed + i,
+        num_alternatives=config.ransac_alternatives, scorer=scorer,
+    )
+    if rr is None:
+        return []
+    pool = np.concatenate([rr.dst_from_src[None], rr.alternatives])
+    order = rank_by_overlap(pool, scene.coarse_points, c.coarse_points, thr)
+    return [pool[j] for j in order[: config.hypotheses_per_candidate]]
 
 
-def _rank_by_overlap(scene_from_model: np.ndarray, scene_pts: np.ndarray, model_pts: np.ndarray, thr: float) -> np.ndarray:
-    """Order (H,) of hypotheses (H, 4, 4) by decreasing overlap of the scene with the posed model.
-
-    Overlap: ``sum max(0, 1 - d^2 / thr^2)`` over scene points (S, 3), d the distance to the
-    nearest model point (M, 3). Stable: ties keep the input order.
-    """
-    inv = np.stack([invert_transform(T) for T in scene_from_model])  # model_from_scene
-    moved = np.einsum("hij,sj->hsi", inv[:, :3, :3], scene_pts.astype(np.float64)) + inv[:, None, :3, 3]
-    d, _ = cKDTree(model_pts.astype(np.float64)).query(moved.reshape(-1, 3), k=1, distance_upper_bound=thr)
-    d = d.reshape(len(inv), len(scene_pts))
-    score = np.where(np.isfinite(d), 1.0 - (d / thr) ** 2, 0.0).sum(axis=1)
-    return np.argsort(-score, kind="stable")
+def _centred(prior: np.ndarray, c: GeometricEmbedding, scene_centroid: np.ndarray) -> np.ndarray:
+    """The prior's rotation with t putting the posed candidate's centroid on the scene's."""
+    T = prior.copy()
+    T[:3, 3] = scene_centroid - T[:3, :3] @ c.fine_points.astype(np.float64).mean(axis=0)
+    return T
 
 
 def register(
@@ -129,10 +152,12 @@ def register(
     ``scene_points_cam_mm`` (N, 3) float32: the instance's masked depth lifted to the camera
     frame, mm. ``candidates``: k embeddings from :func:`compute_geometric_embedding` with the
     same ``radius`` (r_O, mm) and config. ``initial_cam_from_model``: optional k entries, each
-    None or a (4, 4) float guess (t in mm), tried as an extra hypothesis for that candidate.
-    Raises :class:`RegistrationError` when fewer than ``config.min_scene_points`` points (in
-    total, or after outlier removal) remain or no candidate yields a hypothesis; ``ValueError``
-    on bad shapes or mismatched candidates.
+    None or a (4, 4) float guess (t in mm), e.g. the template's rotation with a translation from
+    the scene centroid; it is tried as given and with centroids aligned, as extra hypotheses
+    for that candidate. Deterministic for a given ``config.seed``. Raises
+    :class:`RegistrationError` when fewer than ``config.min_scene_points`` points (in total, or
+    after outlier removal) remain or no candidate yields a hypothesis; ``ValueError`` on bad
+    shapes or candidates embedded with another radius or config.
     """
     config = config or RegistrationConfig()
     pts = check_shape("scene_points_cam_mm", scene_points_cam_mm, (None, 3))
@@ -145,26 +170,17 @@ def register(
     priors = _check_priors(initial_cam_from_model, len(candidates), scale)
 
     S = pts.astype(np.float64) * scale
-    if config.meanshift:
-        mask = meanshift_inliers(S, config.meanshift_bandwidth,
-                                 keep_radius=config.meanshift_keep_factor * config.meanshift_bandwidth,
-                                 seed=config.seed)
-    else:
-        mask = np.ones(n, dtype=bool)
-    if config.density_filter and mask.sum() > 0:
-        sub = np.flatnonzero(mask)
-        keep = density_inliers(S[sub], config.density_radius_factor * config.fine_voxel,
-                               config.density_min_fraction)
-        mask = mask.copy()
-        mask[sub[~keep]] = False
+    mask = _scene_inliers(S, config)
     num_inliers = int(mask.sum())
     if num_inliers < config.min_scene_points:
-        raise RegistrationError(f"too few scene points after outlier removal: {num_inliers} < {config.min_scene_points}")
+        raise RegistrationError(
+            f"too few scene points after outlier removal: {num_inliers} < {config.min_scene_points}")
     S_in = S[mask]
     S_in = S_in[subsample_indices(len(S_in), config.max_scene_points, config.seed)]
     scene = embed_scaled(S_in, scale, config, viewpoint=np.zeros(3))
     if scene.num_coarse < 3 or scene.num_fine < 3:
-        raise RegistrationError(f"scene too small after voxelisation: {scene.num_coarse} coarse, {scene.num_fine} fine points")
+        raise RegistrationError(
+            f"scene too small after voxelisation: {scene.num_coarse} coarse, {scene.num_fine} fine points")
 
     thr = config.ransac_distance_factor * config.coarse_voxel
     r0 = config.fine_radius_factor * config.coarse_voxel
@@ -173,39 +189,24 @@ def register(
     scene_fine = scene.fine_points.astype(np.float64)
     hyp_idx = subsample_indices(len(scene_fine), config.max_hypothesis_points, config.seed + 7)
     hyp_pts, hyp_feat = scene_fine[hyp_idx], scene.fine_fpfh[hyp_idx]
+    field = DistanceField(scene_fine, cell=0.5 * thr, margin=thr) if config.ransac_score == "overlap" else None
 
-    field = None
-    if config.ransac_score == "overlap":
-        field = DistanceField(scene_fine, cell=0.5 * thr, margin=thr)
-    per_cand = [float("inf")] * len(candidates)
-    best_T: list[np.ndarray | None] = [None] * len(candidates)
-    best_src = [""] * len(candidates)
-    trees: list[cKDTree | None] = [None] * len(candidates)
+    k = len(candidates)
+    per_cand = [float("inf")] * k
+    best_T: list[np.ndarray | None] = [None] * k
+    best_src = [""] * k
+    trees: list[cKDTree | None] = [None] * k
     for i, c in enumerate(candidates):
         if c.num_coarse < 3 or c.num_fine < 3:
             continue
-        hyps: list[tuple[str, np.ndarray]] = []
-        pairs = match_features(c.coarse_fpfh, scene.coarse_fpfh)
-        probe = c.coarse_points[subsample_indices(c.num_coarse, config.ransac_probe_points, config.seed + i)]
-        rr = ransac_rigid(
-            c.coarse_points[pairs[:, 0]], scene.coarse_points[pairs[:, 1]], thr,
-            max_iterations=config.ransac_iterations, confidence=config.ransac_confidence,
-            edge_ratio=config.ransac_edge_ratio, batch=config.ransac_batch, seed=config.seed + i,
-            num_alternatives=config.ransac_alternatives,
-            scorer=_overlap_scorer(field, probe, thr) if field is not None else None,
-        )
-        if rr is not None:
-            pool = np.concatenate([rr.dst_from_src[None], rr.alternatives])
-            order = _rank_by_overlap(pool, scene.coarse_points, c.coarse_points, thr)
-            hyps.extend(("ransac", pool[j]) for j in order[: config.hypotheses_per_candidate])
+        hyps = [("ransac", T) for T in _ransac_hypotheses(c, scene, field, thr, i, config)]
         if priors[i] is not None:
-            hyps.append(("prior", priors[i]))
+            hyps += [("prior", priors[i]), ("prior_centred", _centred(priors[i], c, scene_fine.mean(axis=0)))]
         if not hyps:
             continue
-        tree = cKDTree(c.fine_points.astype(np.float64))
-        trees[i] = tree
-        for name, cam_from_model in hyps:
-            res = icp(hyp_pts, c.fine_points, invert_transform(cam_from_model), fine_cuts,
+        tree = trees[i] = cKDTree(c.fine_points.astype(np.float64))
+        for name, scene_from_model in hyps:
+            res = icp(hyp_pts, c.fine_points, invert_transform(scene_from_model), fine_cuts,
                       target_tree=tree, source_features=hyp_feat, target_features=c.fine_fpfh,
                       feature_sigma=config.fine_feature_sigma, k=config.fine_neighbours)
             T_ms = res.target_from_source
@@ -215,10 +216,11 @@ def register(
     best = int(np.argmin(per_cand))
     if not np.isfinite(per_cand[best]):
         raise RegistrationError("no candidate produced a pose hypothesis")
+
     model_from_scene = best_T[best]
     tree = trees[best]
     fit_cut = config.icp_distance_factor * config.fine_voxel
-    if config.icp:
+    if config.icp and config.icp_max_iterations > 0:
         if config.icp_target == "union":
             usable = [c for c in candidates if c.num_fine >= 3]
             tgt = np.concatenate([c.fine_points for c in usable]).astype(np.float64)

@@ -47,18 +47,33 @@ def estimate_rigid_weighted(src: np.ndarray, dst: np.ndarray, weights: np.ndarra
     return T
 
 
-def estimate_rigid_batch(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Unweighted rigid fits of B small point sets: ``src``, ``dst`` (B, n, 3) float.
+def rigid_from_triplets(src: np.ndarray, dst: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Fast minimal solver for B triangles ``src``, ``dst`` (B, 3, 3) float (point index on axis 1).
 
-    Returns rotations (B, 3, 3) and translations (B, 3) float64 with ``dst ~ src @ R.T + t``.
+    Aligns orthonormal frames built on each triangle (first edge, then the triangle normal),
+    with the translation matching centroids: exact for congruent triangles, a good hypothesis
+    otherwise (callers refine). Degenerate (collinear) triangles give non-finite rotations;
+    callers filter them. Returns rotations (B, 3, 3) and translations (B, 3) float64.
     """
     src = np.asarray(src, dtype=np.float64)
     dst = np.asarray(dst, dtype=np.float64)
-    if src.ndim != 3 or src.shape[2] != 3 or dst.shape != src.shape:
-        raise ValueError(f"src and dst must both be (B, n, 3), got {src.shape} and {dst.shape}")
-    cs = src.mean(axis=1)
-    cd = dst.mean(axis=1)
-    H = np.einsum("bni,bnj->bij", src - cs[:, None], dst - cd[:, None])  # sum s d^T
-    R = _proper_rotations(H)
-    t = cd - np.einsum("bij,bj->bi", R, cs)
+
+    def cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:  # np.cross has a large per-call overhead
+        return np.stack([a[:, 1] * b[:, 2] - a[:, 2] * b[:, 1],
+                         a[:, 2] * b[:, 0] - a[:, 0] * b[:, 2],
+                         a[:, 0] * b[:, 1] - a[:, 1] * b[:, 0]], axis=1)
+
+    def frames(p: np.ndarray) -> np.ndarray:
+        e1 = p[:, 1] - p[:, 0]
+        e2 = p[:, 2] - p[:, 0]
+        x = e1 / np.sqrt((e1 * e1).sum(axis=1, keepdims=True))
+        z = cross(e1, e2)
+        z /= np.sqrt((z * z).sum(axis=1, keepdims=True))
+        y = cross(z, x)
+        return np.stack([x, y, z], axis=2)  # columns x, y, z
+
+    with np.errstate(invalid="ignore", divide="ignore"):
+        Fs, Fd = frames(src), frames(dst)
+    R = np.einsum("bij,bkj->bik", Fd, Fs)  # Fd @ Fs^T
+    t = dst.mean(axis=1) - np.einsum("bij,bj->bi", R, src.mean(axis=1))
     return R, t

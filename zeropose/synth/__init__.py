@@ -17,7 +17,8 @@ from zeropose.synth.config import (
     SynthConfig,
 )
 from zeropose.synth.depth_noise import degrade_depth, depth_edges, grazing_angles_deg, projector_shadow
-from zeropose.synth.generate import SynthImage, generate_dataset, render_image, timed_generate
+from zeropose.synth.generate import GenerationTiming, generate_dataset, timed_generate
+from zeropose.synth.image import RawImage, SynthImage, finish_image, render_image, render_raw
 from zeropose.synth.image_noise import degrade_rgb
 from zeropose.synth.lighting import kelvin_to_rgb
 
@@ -30,8 +31,12 @@ __all__ = [
     "SceneConfig",
     "SynthConfig",
     "SynthImage",
+    "GenerationTiming",
     "generate_dataset",
     "render_image",
+    "render_raw",
+    "finish_image",
+    "RawImage",
     "timed_generate",
     "degrade_depth",
     "depth_edges",

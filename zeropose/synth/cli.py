@@ -56,7 +56,7 @@ def _run(args) -> int:
         depth_scale=args.depth_scale,
         units=args.units,
         target_faces=args.target_faces,
-        detect_symmetry=args.symmetry,
+        detect_symmetry=not args.no_symmetry,
         scene=scene,
         depth_noise=DepthNoiseConfig(enabled=not args.no_noise),
         image_noise=ImageNoiseConfig(enabled=not args.no_noise),
@@ -65,10 +65,12 @@ def _run(args) -> int:
     def progress(done: int, total: int) -> None:
         print(f"\r{done}/{total} images", end="", file=sys.stderr, flush=True)
 
-    out, fps = timed_generate(models, args.out_dir, cfg, overwrite=args.overwrite, progress=progress)
+    out, timing = timed_generate(models, args.out_dir, cfg, overwrite=args.overwrite, progress=progress)
     print(file=sys.stderr)
-    print(json.dumps({"output": str(out), "objects": {str(k): str(p) for k, p in sorted(models.items())},
-                      "images": cfg.num_scenes * cfg.images_per_scene, "images_per_s": round(fps, 3)}, indent=2))
+    print(json.dumps({
+        "output": str(out), "objects": {str(k): str(p) for k, p in sorted(models.items())}, "images": timing.images,
+        "setup_s": round(timing.setup_s, 2), "total_s": round(timing.total_s, 2), "images_per_s": round(timing.images_per_s, 3),
+    }, indent=2))
     return 0
 
 
@@ -89,7 +91,7 @@ def add_parser(subparsers) -> None:
     s.add_argument("--max-instances", type=int, default=3)
     s.add_argument("--depth-scale", type=float, default=1.0, help="mm per depth PNG unit (0.1 for sub-mm)")
     s.add_argument("--target-faces", type=int, default=None, help="decimate larger models to this many faces")
-    s.add_argument("--symmetry", action="store_true", help="detect symmetries for models_info.json")
+    s.add_argument("--no-symmetry", action="store_true", help="skip symmetry detection for models_info.json")
     s.add_argument("--no-noise", action="store_true", help="exact depth and clean colour")
     s.add_argument("--overwrite", action="store_true")
     s.set_defaults(fn=_run)

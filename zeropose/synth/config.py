@@ -101,8 +101,8 @@ class DepthNoiseConfig:
       edge; pixels within ``edge_width_px`` of it are dropped with ``edge_drop_prob``.
     shadow_baseline_mm: projector/second-camera baseline along +x; pixels the projector
       cannot see (stereo/IR shadow left of foreground edges) are dropped. 0 disables.
-    dark_threshold: luminance (0..1 of the rendered image) below which the drop probability
-      ramps up to ``dark_drop_prob`` (low-albedo surfaces return no signal).
+    dark_threshold: albedo luminance (0..1; of the lit image with ``renderer_lights``) below
+      which the drop probability ramps up to ``dark_drop_prob`` (dark surfaces return no signal).
     grazing_deg: surfaces seen at an angle above this (normal vs viewing ray, from depth)
       are dropped with ``grazing_drop_prob``.
     blobs, blob_radius_px: number and radius range of random elliptical dropout blobs.
@@ -118,7 +118,7 @@ class DepthNoiseConfig:
     edge_width_px: int = 1
     edge_drop_prob: float = 0.5
     shadow_baseline_mm: float = 50.0
-    dark_threshold: float = 0.06
+    dark_threshold: float = 0.1
     dark_drop_prob: float = 0.8
     grazing_deg: float = 75.0
     grazing_drop_prob: float = 0.9
@@ -156,24 +156,38 @@ class ImageNoiseConfig:
 
 @dataclass(frozen=True)
 class LightingConfig:
-    """Per-image lighting: colour temperature, intensity, ambient, extra point lights.
+    """Per-image lighting, applied to the rendered albedo with normals from the exact depth
+    (Lambert + Blinn-Phong, no shadows). Intensities are relative (albedo 1 under a light of
+    intensity 1 facing it gives full white).
 
-    extra_lights: number of point lights 0.5..1.5 m above the scene besides the camera's own.
-      Default (0, 0): pyrender keeps lights in a set ordered by memory address, so with extra
-      lights the shading sums run in a varying order and a few pixels can differ by one grey
-      level between runs (files are then not byte-identical for the same seed).
+    color_temperature_k: each light's colour temperature is drawn from this range.
+    ambient: ambient level. key_intensity, key_elevation_deg: a directional light from a
+      random azimuth at this elevation above the support plane. headlight: a directional
+      light along the camera axis. extra_lights, extra_intensity: point lights 0.5..1.5 m
+      above the scene (intensity at 1 m). specular, shininess: highlights.
+    renderer_lights: use pyrender's own lit shading instead (its camera-attached lights; the
+      key direction is then ignored). Note: pyrender orders lights by memory address, so with
+      extra lights a few pixels can differ by one grey level between runs.
     """
 
     color_temperature_k: tuple[float, float] = (2700.0, 8000.0)
-    intensity: tuple[float, float] = (1.5, 5.0)
-    ambient: tuple[float, float] = (0.15, 0.5)
-    extra_lights: tuple[int, int] = (0, 0)
+    ambient: tuple[float, float] = (0.15, 0.45)
+    key_intensity: tuple[float, float] = (0.45, 1.0)
+    key_elevation_deg: tuple[float, float] = (25.0, 90.0)
+    headlight: tuple[float, float] = (0.0, 0.35)
+    extra_lights: tuple[int, int] = (0, 2)
+    extra_intensity: tuple[float, float] = (0.15, 0.5)
+    specular: tuple[float, float] = (0.0, 0.25)
+    shininess: tuple[float, float] = (8.0, 64.0)
+    renderer_lights: bool = False
 
     def __post_init__(self) -> None:
         _check_range("color_temperature_k", self.color_temperature_k, low=1000.0, high=40000.0)
-        _check_range("intensity", self.intensity, low=0.0)
-        _check_range("ambient", self.ambient, low=0.0)
+        for name in ("ambient", "key_intensity", "headlight", "extra_intensity", "specular"):
+            _check_range(name, getattr(self, name), low=0.0)
+        _check_range("key_elevation_deg", self.key_elevation_deg, low=0.0, high=90.0)
         _check_range("extra_lights", self.extra_lights, low=0)
+        _check_range("shininess", self.shininess, low=1.0)
 
 
 @dataclass(frozen=True)
@@ -187,7 +201,9 @@ class SynthConfig:
     target_faces: None = render the models as given; else models with more faces are
       decimated to this budget and the decimated mesh is what ``models/`` holds (the GT
       then refers exactly to the exported model).
-    detect_symmetry: detect symmetries for ``models_info.json`` (slower onboarding of files).
+    detect_symmetry: detect symmetries (``zeropose.mesh.detect_symmetries``) for
+      ``models_info.json``, which the BOP pose errors need (about a second per model); kept
+      only for models without colour variation (a texture breaks a shape symmetry).
     min_visib_fract: instances below this visible fraction are not counted as targets (BOP19: 0.1).
     split: name of the split folder ("test").
     """
@@ -198,7 +214,7 @@ class SynthConfig:
     depth_scale: float = 1.0
     units: str = "mm"
     target_faces: int | None = None
-    detect_symmetry: bool = False
+    detect_symmetry: bool = True
     min_visib_fract: float = 0.1
     split: str = "test"
     camera: CameraConfig = field(default_factory=CameraConfig)

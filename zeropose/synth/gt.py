@@ -80,6 +80,7 @@ def silhouette(
     depth: np.ndarray,
     idx: int,
     allow_shortcut: bool = True,
+    tile: tuple[int, int] | None = None,
 ) -> Silhouette:
     """Full silhouette of scene instance ``idx``.
 
@@ -87,13 +88,18 @@ def silhouette(
     silhouette exactly). cam_from_model: (4, 4). K: (3, 3). instance: (H, W) int32 scene
     instance map; depth: (H, W) float32 exact scene depth (mm). With ``allow_shortcut`` an
     instance fully inside the image with nothing in front of it is read off the instance map
-    instead of being rendered.
+    instead of being rendered. Otherwise the silhouette's bounding box, clipped to BOP's canvas
+    (one image size beyond each border), is rendered in ``tile`` (W, H) sized pieces (default
+    the image size): keep one tile size per renderer, a GL viewport resize is slow.
     """
     hull = check_shape("hull_model", hull_model, (None, 3)).astype(np.float64)
     T = check_shape("cam_from_model", cam_from_model, (4, 4)).astype(np.float64)
     K = check_shape("K", np.asarray(K, dtype=np.float64), (3, 3))
     inst = check_shape("instance", instance, (None, None))
     H, W = inst.shape
+    TW, TH = (W, H) if tile is None else (int(tile[0]), int(tile[1]))
+    if TW < 1 or TH < 1:
+        raise ValueError(f"tile must be positive (W, H), got {tile!r}")
     pc = hull @ T[:3, :3].T + T[:3, 3]
     if np.all(pc[:, 2] > 1.0):
         uv = np.stack([K[0, 0] * pc[:, 0] / pc[:, 2] + K[0, 2], K[1, 1] * pc[:, 1] / pc[:, 2] + K[1, 2]], axis=1)
@@ -103,22 +109,37 @@ def silhouette(
         if allow_shortcut and inside and _unoccluded(uv, float(pc[:, 2].max()), idx, inst, depth):
             mask = inst == idx
             return Silhouette(mask, _mask_bbox(mask), int(mask.sum()), rendered=False)
-        tiles_x = range(max(int(np.floor(lo[0] / W)), -1), min(int(np.floor(hi[0] / W)), 1) + 1)
-        tiles_y = range(max(int(np.floor(lo[1] / H)), -1), min(int(np.floor(hi[1] / H)), 1) + 1)
+        x0, y0 = max(int(lo[0]), -W), max(int(lo[1]), -H)
+        x1, y1 = min(int(hi[0]) + 1, 2 * W), min(int(hi[1]) + 1, 2 * H)
     else:  # part of the model is behind the camera: BOP's whole 3x canvas
-        tiles_x = tiles_y = range(-1, 2)
-    # BOP's enlarged canvas (one image size on each side), rendered as image-sized tiles so the
-    # GL viewport never changes size
-    large = np.zeros((3 * H, 3 * W), dtype=bool)
-    for ty in tiles_y:
-        for tx in tiles_x:
+        x0, y0, x1, y1 = -W, -H, 2 * W, 2 * H
+    mask = np.zeros((H, W), dtype=bool)
+    count, box = 0, None
+    for oy in range(y0, max(y1, y0 + 1), TH):
+        for ox in range(x0, max(x1, x0 + 1), TW):
             Kt = K.copy()
-            Kt[0, 2] -= tx * W
-            Kt[1, 2] -= ty * H
-            out = renderer.render(model, T, Kt, (W, H), shading="flat")
-            large[(ty + 1) * H : (ty + 2) * H, (tx + 1) * W : (tx + 2) * W] = out.mask
-    mask = np.ascontiguousarray(large[H : 2 * H, W : 2 * W])
-    return Silhouette(mask, _mask_bbox(large, W, H), int(large.sum()), rendered=True)
+            Kt[0, 2] -= ox
+            Kt[1, 2] -= oy
+            m = renderer.render(model, T, Kt, (TW, TH), shading="flat").mask
+            # keep the part inside BOP's canvas [-W, 2W) x [-H, 2H)
+            m = m[max(-H - oy, 0) : max(2 * H - oy, 0), max(-W - ox, 0) : max(2 * W - ox, 0)]
+            cy0, cx0 = oy + max(-H - oy, 0), ox + max(-W - ox, 0)
+            if not m.any():
+                continue
+            count += int(m.sum())
+            b = _mask_bbox(m, -cx0, -cy0)  # canvas coordinates of this piece
+            box = b if box is None else _union(box, b)
+            iy0, ix0 = max(cy0, 0), max(cx0, 0)
+            iy1, ix1 = min(cy0 + m.shape[0], H), min(cx0 + m.shape[1], W)
+            if iy1 > iy0 and ix1 > ix0:
+                mask[iy0:iy1, ix0:ix1] |= m[iy0 - cy0 : iy1 - cy0, ix0 - cx0 : ix1 - cx0]
+    return Silhouette(mask, box, count, rendered=True)
+
+
+def _union(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> tuple[int, int, int, int]:
+    x0, y0 = min(a[0], b[0]), min(a[1], b[1])
+    x1, y1 = max(a[0] + a[2], b[0] + b[2]), max(a[1] + a[3], b[1] + b[3])
+    return (x0, y0, x1 - x0, y1 - y0)
 
 
 def gt_info(sil: Silhouette, mask_visib: np.ndarray, depth_written: np.ndarray) -> dict:

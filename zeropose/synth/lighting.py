@@ -1,4 +1,5 @@
-"""Random per-image lighting: colour temperature, intensity, ambient level, extra point lights."""
+"""Random per-image lighting: a key light from a random direction above the scene, a camera
+headlight, ambient light, extra point lights; each with its own colour temperature."""
 
 from __future__ import annotations
 
@@ -30,19 +31,41 @@ def kelvin_to_rgb(kelvin: float) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Lighting:
-    """Lights of one image: colour (3,) float64 in [0, 1], intensity, ambient level, and
-    extra point-light positions ``extra_positions_world`` (L, 3) float64 mm (world frame)."""
+    """Lights of one image (world frame, mm). Colours are (3,) float64 in [0, 1].
 
-    color: np.ndarray
-    intensity: float
+    ambient, ambient_color: uniform light level and colour.
+    key_direction: (3,) unit vector from the scene towards the key (directional) light.
+    key_intensity, key_color: its strength and colour.
+    head_intensity: strength of a directional light along the camera's optical axis (key colour).
+    point_positions: (L, 3) float64 extra point lights; point_intensities (L,), point_colors (L, 3);
+      a point light's intensity is its irradiance at 1 m (falls off with distance squared).
+    specular, shininess: Blinn-Phong highlight strength and exponent.
+    """
+
     ambient: float
-    extra_positions_world: np.ndarray
+    ambient_color: np.ndarray
+    key_direction: np.ndarray
+    key_intensity: float
+    key_color: np.ndarray
+    head_intensity: float
+    point_positions: np.ndarray
+    point_intensities: np.ndarray
+    point_colors: np.ndarray
+    specular: float
+    shininess: float
 
-    def light_poses_in(self, cam_from_world: np.ndarray) -> list[np.ndarray]:
-        """Extra light poses (4, 4) in the camera frame of ``cam_from_world`` (4, 4)."""
+    def __post_init__(self) -> None:
+        check_shape("key_direction", self.key_direction, (3,))
+        n = len(self.point_positions)
+        check_shape("point_positions", self.point_positions, (n, 3))
+        check_shape("point_intensities", self.point_intensities, (n,))
+        check_shape("point_colors", self.point_colors, (n, 3))
+
+    def point_light_poses_in(self, cam_from_world: np.ndarray) -> list[np.ndarray]:
+        """Point-light poses (4, 4) in the camera frame of ``cam_from_world`` (4, 4)."""
         T = check_shape("cam_from_world", cam_from_world, (4, 4))
         poses = []
-        for p in self.extra_positions_world:
+        for p in self.point_positions:
             P = np.eye(4)
             P[:3, 3] = T[:3, :3] @ p + T[:3, 3]
             poses.append(P)
@@ -50,12 +73,31 @@ class Lighting:
 
 
 def sample_lighting(cfg: LightingConfig, center: np.ndarray, rng: np.random.Generator) -> Lighting:
-    """Draw a ``Lighting`` around the scene ``center`` (3,) mm (extra lights 0.5..1.5 m above it)."""
+    """Draw a ``Lighting`` for a scene centred at ``center`` (3,) mm (point lights 0.5..1.5 m above it)."""
     center = check_shape("center", np.asarray(center, dtype=np.float64), (3,))
-    color = kelvin_to_rgb(float(rng.uniform(*cfg.color_temperature_k)))
+
+    def color() -> np.ndarray:
+        return kelvin_to_rgb(float(rng.uniform(*cfg.color_temperature_k)))
+
+    key_color = color()
+    el = np.radians(float(rng.uniform(*cfg.key_elevation_deg)))
+    az = float(rng.uniform(0.0, 2 * np.pi))
+    key_dir = np.array([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)])
     n = int(rng.integers(cfg.extra_lights[0], cfg.extra_lights[1] + 1))
     pos = center + np.stack([rng.uniform(-1000, 1000, n), rng.uniform(-1000, 1000, n), rng.uniform(500, 1500, n)], axis=1)
-    return Lighting(color, float(rng.uniform(*cfg.intensity)), float(rng.uniform(*cfg.ambient)), pos.reshape(n, 3))
+    return Lighting(
+        ambient=float(rng.uniform(*cfg.ambient)),
+        ambient_color=0.5 * (key_color + color()),
+        key_direction=key_dir,
+        key_intensity=float(rng.uniform(*cfg.key_intensity)),
+        key_color=key_color,
+        head_intensity=float(rng.uniform(*cfg.headlight)),
+        point_positions=pos.reshape(n, 3),
+        point_intensities=rng.uniform(*cfg.extra_intensity, size=n),
+        point_colors=np.array([color() for _ in range(n)]).reshape(n, 3),
+        specular=float(rng.uniform(*cfg.specular)),
+        shininess=float(rng.uniform(*cfg.shininess)),
+    )
 
 
 __all__ = ["kelvin_to_rgb", "Lighting", "sample_lighting"]

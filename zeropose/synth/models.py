@@ -32,8 +32,11 @@ class SynthObject:
         return float(self.model.info.diameter)
 
 
-def load_object(obj_id: int, path: str | Path, units: str = "mm", target_faces: int | None = None, detect_symmetry: bool = False) -> SynthObject:
-    """Load ``path`` as object ``obj_id`` (>= 1) with ``zeropose.mesh.load_mesh``."""
+def load_object(
+    obj_id: int, path: str | Path, units: str = "mm", target_faces: int | None = None, detect_symmetry: bool = False
+) -> SynthObject:
+    """Load ``path`` as object ``obj_id`` (>= 1) with ``zeropose.mesh.load_mesh`` (decimated to
+    ``target_faces`` when it has more; symmetries detected with ``detect_symmetry``)."""
     import trimesh
 
     from zeropose.mesh import load_mesh
@@ -41,7 +44,9 @@ def load_object(obj_id: int, path: str | Path, units: str = "mm", target_faces: 
     if int(obj_id) < 1:
         raise ValueError(f"object ids must be >= 1 (BOP), got {obj_id}")
     path = Path(path)
-    kw = {"decimate": True, "target_faces": int(target_faces), "max_faces": max(int(target_faces), 500_000)} if target_faces else {}
+    kw = {}
+    if target_faces:
+        kw = {"decimate": True, "target_faces": int(target_faces), "max_faces": max(int(target_faces), 500_000)}
     model = load_mesh(path, units=units, detect_symmetry=detect_symmetry, **kw)
     hull = np.asarray(trimesh.convex.convex_hull(model.vertices).vertices, dtype=np.float64)
     area = float(model.mesh.area)
@@ -76,6 +81,13 @@ def export_model(obj: SynthObject, models_dir: str | Path) -> Path:
     return dst
 
 
+def bop_info(obj: SynthObject):
+    """The object's ``ModelInfo`` for models_info.json: detected (geometric) symmetries are kept
+    only for models without colour variation, since in BOP a texture breaks a shape symmetry."""
+    info = obj.model.info
+    return info.with_symmetries() if getattr(obj.model, "has_color", False) else info
+
+
 def write_models(objects: list[SynthObject], models_dir: str | Path) -> Path:
     """Export every object and write ``models_info.json``; returns the models folder."""
     from zeropose.mesh import write_models_info
@@ -83,8 +95,8 @@ def write_models(objects: list[SynthObject], models_dir: str | Path) -> Path:
     models_dir = Path(models_dir)
     for obj in objects:
         export_model(obj, models_dir)
-    write_models_info({o.obj_id: o.model.info for o in objects}, models_dir / "models_info.json")
+    write_models_info({o.obj_id: bop_info(o) for o in objects}, models_dir / "models_info.json")
     return models_dir
 
 
-__all__ = ["SynthObject", "load_object", "export_model", "write_models"]
+__all__ = ["SynthObject", "load_object", "export_model", "bop_info", "write_models"]

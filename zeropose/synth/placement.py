@@ -99,7 +99,9 @@ def _tabletop_rotation(body: Body, random_pose_prob: float, rng: np.random.Gener
     return rotation_to_rest(body.resting.normals[k], yaw)
 
 
-def _place_tabletop(body: Body, hm: HeightMap, half_x: float, half_y: float, cfg: SceneConfig, rng: np.random.Generator, tries: int = 40):
+def _place_tabletop(
+    body: Body, hm: HeightMap, half_x: float, half_y: float, cfg: SceneConfig, rng: np.random.Generator, tries: int = 40
+) -> np.ndarray | None:
     R = _tabletop_rotation(body, cfg.random_pose_prob, rng)
     pts = body.points @ R.T
     lift = _TABLETOP_LIFT_MM - float(pts[:, 2].min())  # lowest point on the table

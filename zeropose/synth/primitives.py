@@ -85,10 +85,11 @@ def make_bin(inner_x_mm: float, inner_y_mm: float, wall_height_mm: float, rng: n
     ox, oy = inner_x_mm + 2 * wall_mm, inner_y_mm + 2 * wall_mm
     parts = [trimesh.creation.box((ox, oy, wall_mm), trimesh.transformations.translation_matrix((0, 0, -wall_mm / 2)))]
     zc = wall_height_mm / 2
+    at = trimesh.transformations.translation_matrix
     for sx in (-1, 1):
-        parts.append(trimesh.creation.box((wall_mm, oy, wall_height_mm), trimesh.transformations.translation_matrix((sx * (inner_x_mm + wall_mm) / 2, 0, zc))))
+        parts.append(trimesh.creation.box((wall_mm, oy, wall_height_mm), at((sx * (inner_x_mm + wall_mm) / 2, 0, zc))))
     for sy in (-1, 1):
-        parts.append(trimesh.creation.box((inner_x_mm, wall_mm, wall_height_mm), trimesh.transformations.translation_matrix((0, sy * (inner_y_mm + wall_mm) / 2, zc))))
+        parts.append(trimesh.creation.box((inner_x_mm, wall_mm, wall_height_mm), at((0, sy * (inner_y_mm + wall_mm) / 2, zc))))
     mesh = trimesh.util.concatenate(parts)
     mesh = _subdivided(mesh, max(60.0, max(ox, oy) / 6.0))
     return _paint(mesh, rng, pattern=("uniform", "speckle")[int(rng.integers(2))], scale_mm=30.0)

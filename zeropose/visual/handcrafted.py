@@ -1,23 +1,31 @@
 """The weight-free default visual backend: handcrafted colour + shape descriptors.
 
-``HandcraftedBackend`` ("handcrafted", version "1") embeds 224 x 224 crops like DINOv2
-ViT-S/14 would be used: a 16 x 16 grid of 14 px patches (P = 256, row-major) with one
-patch vector each, plus one image-level vector; every vector has C = 128 float32 values
-and unit L2 norm. No weights, no GPU; numpy + OpenCV on the CPU.
+``HandcraftedBackend`` ("handcrafted", version "1") embeds 224 x 224 crops the way DINOv2
+ViT-S/14 is used: a 16 x 16 grid of 14 px patches (P = 256, row-major) with one vector
+each, plus one image-level vector; every vector has C = 128 float32 values and unit L2
+norm (unused trailing values are 0). No weights, no GPU: numpy + OpenCV on the CPU, about
+3 ms of CPU time per crop.
 
-* Patch vectors (see :mod:`zeropose.visual.handcrafted_patch`): intensity gradient
+* Patch vectors (:mod:`~zeropose.visual.handcrafted_patch`): intensity gradient
   orientation histograms of the patch and its neighbourhoods, silhouette-normal
-  histograms around it, hue / brightness histograms, and the patch's position relative
-  to the mask centroid. Not rotation invariant, so patch matching tells viewpoints apart.
-* Image vectors (see :mod:`zeropose.visual.handcrafted_image`): masked colour histogram,
-  coarse silhouette layout, outline orientation, texture statistics and shape scalars.
-* Illumination: brightness is divided out per crop (hue, saturation, relative value,
-  relative gradients) and a clipped grey-world white balance reduces colour casts.
+  histograms around it, hue / relative-brightness histograms, and the patch's position
+  in the mask's frame. Views of an object from different directions get different
+  patch sets, so S_p ranks templates by viewpoint.
+* Image vectors (:mod:`~zeropose.visual.handcrafted_image`): masked hue / brightness
+  histogram, radial and angular silhouette mass, outline and texture orientation spectra,
+  shape scalars; invariant to in-plane rotation, for object identity.
+* In-plane rotation (``canonical_roll``, default on): positions and orientations are
+  measured from the mask's major axis (:mod:`~zeropose.visual.handcrafted_frame`), so a
+  scene view rolled against the fixed-roll templates still matches its viewpoint.
+* Illumination: brightness is divided out per crop (hue, relative value, gradients
+  relative to the mean intensity, less a sensor-noise floor); saturation and absolute
+  brightness are not used.
 
-Cosines are mostly positive (the blocks are non-negative histograms, except the position
-code): identical crops score 1, the same object under other lighting typically scores
-0.85-0.95 image-level, different objects well below. ``embed`` has no mutable state and
-is deterministic, so it is safe to call from several threads.
+Scores (cosines) are mostly positive, the blocks being non-negative histograms: image
+level, the best template of the right object typically scores 0.9-0.97 under other
+lighting, of another object 0.6-0.8, and background clutter 0.6-0.8. ``embed`` keeps no
+mutable state and gives each crop the same bits whatever the batch, so it is
+deterministic and safe to call from several threads.
 """
 
 from __future__ import annotations
@@ -28,6 +36,7 @@ import numpy as np
 
 from zeropose.visual.base import VisualEmbeddings
 from zeropose.visual.handcrafted_cells import cell_histograms
+from zeropose.visual.handcrafted_frame import mask_frame
 from zeropose.visual.handcrafted_image import IMAGE_BLOCKS, image_blocks
 from zeropose.visual.handcrafted_maps import compute_maps
 from zeropose.visual.handcrafted_patch import PATCH_BLOCKS, patch_blocks, position_frequencies
@@ -52,22 +61,32 @@ def _default_patch_weights() -> dict[str, float]:
 
 
 def _default_image_weights() -> dict[str, float]:
-    return {"colour": 0.40, "layout": 0.15, "outline": 0.15, "texture": 0.15, "shape": 0.15}
+    return {"colour": 0.30, "layout": 0.30, "outline": 0.15, "texture": 0.10, "shape": 0.15}
 
 
 @dataclass(frozen=True)
 class HandcraftedConfig:
     """Settings of :class:`HandcraftedBackend` (defaults are the measured ones).
 
-    patch_coverage: a patch is valid when at least this fraction of its pixels is on the
-    mask. work_factor: crops are area-averaged by this integer factor before features
-    (2: 112 x 112, 7 px cells). max_wb_gain: clip of the grey-world white-balance gains
-    (1.0 disables white balance). sat_lo / sat_hi / dark_value: when a pixel counts as
-    chromatic. grad_blur / grad_floor: smoothing and
-    noise floor of the intensity gradient. grad_eps / edge_eps / texture_eps: noise floors of the gradient histograms.
-    position_dirs / position_scales: frequencies of the position code (cycles per RMS
-    radius). patch_weights / image_weights: share of each block in the squared norm.
-    batch_chunk: crops processed together (bounds memory).
+    * patch_coverage: a patch is valid when at least this fraction of it is on the mask.
+    * work_factor: crops are area-averaged by this integer factor first (2: 112 x 112 px,
+      7 px cells).
+    * max_wb_gain: clip of per-crop grey-world white-balance gains; 1.0 (default) turns it
+      off: it cost more (hue shifts of pale colours) than it saved under colour casts.
+    * sat_lo / sat_hi / dark_value: saturation ramp from achromatic to chromatic, and the
+      value below which hue fades out (it is noise on dark pixels).
+    * grad_blur / grad_floor: Gaussian sigma (working px) and sensor-noise floor (intensity
+      in [0, 1] per working px) of the intensity gradient.
+    * grad_eps / edge_eps: noise floors of the per-cell gradient / silhouette histograms;
+      texture_eps: mean relative gradient under which image-level texture fades out;
+      spectrum_eps: floor of the image-level Fourier-magnitude blocks.
+    * canonical_roll: measure patch positions and orientations in the mask's own frame
+      (major axis), so in-plane rotation of the object barely changes the descriptors.
+    * position_dirs / position_scales: frequencies of the position code (radians per RMS
+      radius).
+    * patch_weights / image_weights: share of each block in the squared norm (blocks named
+      in ``PATCH_BLOCKS`` / ``IMAGE_BLOCKS``; a weight of 0 drops the block).
+    * batch_chunk: crops processed together (bounds memory, about 2 MB per crop).
     """
 
     patch_coverage: float = 0.3
@@ -81,7 +100,8 @@ class HandcraftedConfig:
     grad_eps: float = 0.3
     edge_eps: float = 0.3
     texture_eps: float = 0.02
-    layout_grid: int = 7
+    spectrum_eps: float = 0.1
+    canonical_roll: bool = True
     position_dirs: int = 6
     position_scales: tuple[float, ...] = (1.0, 2.0)
     patch_weights: dict[str, float] = field(default_factory=_default_patch_weights)
@@ -99,7 +119,12 @@ class HandcraftedConfig:
             raise ValueError(f"need 0 <= sat_lo < sat_hi, got {self.sat_lo}, {self.sat_hi}")
         if self.batch_chunk < 1:
             raise ValueError(f"batch_chunk must be >= 1, got {self.batch_chunk}")
-        for name, ws in (("patch_weights", self.patch_weights), ("image_weights", self.image_weights)):
+        for name, ws, allowed in (
+            ("patch_weights", self.patch_weights, PATCH_BLOCKS),
+            ("image_weights", self.image_weights, IMAGE_BLOCKS),
+        ):
+            if set(ws) - set(allowed):
+                raise ValueError(f"{name} has unknown blocks {sorted(set(ws) - set(allowed))}; known: {allowed}")
             if any(v < 0 for v in ws.values()) or sum(ws.values()) <= 0:
                 raise ValueError(f"{name} must be non-negative with a positive sum, got {ws}")
 
@@ -114,9 +139,9 @@ class HandcraftedBackend:
     name = "handcrafted"
     version = "1"
     crop_size = CROP_SIZE
-    embed_dim = EMBED_DIM
-    grid = GRID
-    num_patches = GRID * GRID
+    embed_dim = EMBED_DIM  # C
+    grid = GRID  # patches per side
+    num_patches = GRID * GRID  # P
 
     def __init__(self, config: HandcraftedConfig | None = None, **overrides) -> None:
         known = {f.name for f in fields(HandcraftedConfig)}
@@ -126,20 +151,13 @@ class HandcraftedBackend:
         base = config or HandcraftedConfig()
         if overrides:
             base = HandcraftedConfig(**{**{k: getattr(base, k) for k in known}, **overrides})
-        self.config = base
-        cfg = base
-        for name, ws, allowed in (
-            ("patch_weights", cfg.patch_weights, PATCH_BLOCKS),
-            ("image_weights", cfg.image_weights, IMAGE_BLOCKS),
-        ):
-            if set(ws) - set(allowed):
-                raise ValueError(f"{name} has unknown blocks {sorted(set(ws) - set(allowed))}; known: {allowed}")
+        self.config = cfg = base
         self._patch_order = [k for k in PATCH_BLOCKS if cfg.patch_weights.get(k, 0.0) > 0]
         self._image_order = [k for k in IMAGE_BLOCKS if cfg.image_weights.get(k, 0.0) > 0]
         work = CROP_SIZE // cfg.work_factor
         cell = PATCH_PX // cfg.work_factor
         rows = np.arange(work) // cell
-        self._cell_index = (rows[:, None] * GRID + rows[None, :]).ravel().astype(np.int64)
+        self._cell_index = (rows[:, None] * GRID + rows[None, :]).ravel().astype(np.intp)
         self._coords = ((np.arange(work) + 0.5) * cfg.work_factor - 0.5).astype(np.float32)
         c = (np.arange(GRID) + 0.5) * PATCH_PX - 0.5
         yy, xx = np.meshgrid(c, c, indexing="ij")
@@ -201,9 +219,10 @@ class HandcraftedBackend:
         # exact: the working mask is an area average of the full-resolution one
         cov = maps.mask.reshape(b, GRID, cell, GRID, cell).sum(axis=4).sum(axis=2).reshape(b, -1) / (cell * cell)
         valid = cov >= np.float32(cfg.patch_coverage - 1e-6)
-        cells = cell_histograms(maps, self._cell_index, GRID)
-        pb = patch_blocks(cells, maps.mask, self._centres, self._coords, self._freqs, cfg.grad_eps, cfg.edge_eps)
-        ib = image_blocks(cells, maps.mask, self._coords, cfg.layout_grid, cfg.texture_eps)
+        frame = mask_frame(maps.mask, self._coords, canonical_roll=cfg.canonical_roll)
+        cells = cell_histograms(maps, frame, self._cell_index, GRID)
+        pb = patch_blocks(cells, frame, self._centres, self._freqs, cfg.grad_eps, cfg.edge_eps)
+        ib = image_blocks(cells, maps.mask, self._coords, frame, cfg.texture_eps, cfg.spectrum_eps)
         patches = _assemble([pb[k] for k in self._patch_order], [cfg.patch_weights[k] for k in self._patch_order])
         image = _assemble([ib[k] for k in self._image_order], [cfg.image_weights[k] for k in self._image_order])
         return image, patches, valid

@@ -82,5 +82,5 @@ def box_pool(h: np.ndarray, radius: int) -> np.ndarray:
 
 def normalise_block(v: np.ndarray, eps: float) -> np.ndarray:
     """v / sqrt(|v|^2 + eps^2) along the last axis: unit norm for strong blocks, shrunk weak ones."""
-    n2 = np.einsum("...k,...k->...", v, v)
+    n2 = (v * v).sum(axis=-1)
     return (v / np.sqrt(n2 + np.float32(eps * eps))[..., None]).astype(np.float32)

@@ -3,14 +3,14 @@
 All maps are computed on a batch of b crops at the working resolution W x W (the crop
 area-averaged by an integer factor), with illumination normalised per crop:
 
-* colour: clipped grey-world white balance over the object's pixels (cancels a colour
-  cast on near-grey objects, leaves strongly coloured ones almost untouched), then hue
-  (angle in the opponent-colour plane), HSV saturation and value relative to the object's
-  mean value;
+* colour: hue (angle in the opponent-colour plane, unchanged by brightness), how chromatic
+  a pixel is (HSV saturation ramp, fading on dark pixels), and HSV value relative to the
+  object's mean value; optionally after a clipped grey-world white balance over the
+  object's pixels (off by default: it shifts the hue of pale colours);
 * intensity gradients, less a noise floor, divided by the object's mean intensity
   (invariant to brightness scaling), kept only on the eroded mask so the background
   never counts;
-* the gradient of the blurred mask: the silhouette's outward normal direction.
+* the gradient of the blurred mask: the silhouette's normal, pointing into the object.
 """
 
 from __future__ import annotations
@@ -31,11 +31,9 @@ class PixelMaps:
     edge_mag: np.ndarray  # silhouette gradient magnitude (blurred mask)
     edge_ori: np.ndarray  # its direction (pointing into the object), radians in [0, 2 pi)
     hue: np.ndarray  # hue angle, degrees in [0, 360)
-    sat: np.ndarray  # HSV saturation in [0, 1]
     chroma_w: np.ndarray  # weight of the pixel's hue in [0, 1] (mask * how chromatic)
     achro_w: np.ndarray  # mask * (1 - chromatic weight)
-    value: np.ndarray  # white-balanced HSV value (absolute, 0..~1)
-    value_rel: np.ndarray  # value / mean value over the object
+    value_rel: np.ndarray  # HSV value / its mean over the object
 
 
 def downsample(x: np.ndarray, factor: int) -> np.ndarray:
@@ -52,8 +50,8 @@ def downsample(x: np.ndarray, factor: int) -> np.ndarray:
 def _masked_mean(x: np.ndarray, m: np.ndarray, msum: np.ndarray) -> np.ndarray:
     """Mean of (b, W, W, ...) over mask weights (b, W, W) -> (b, ...)."""
     if x.ndim == 4:
-        return np.einsum("bhwc,bhw->bc", x, m) / msum[:, None]
-    return np.einsum("bhw,bhw->b", x, m) / msum
+        return (x * m[..., None]).sum(axis=(1, 2)) / msum[:, None]
+    return (x * m).sum(axis=(1, 2)) / msum
 
 
 def compute_maps(
@@ -82,10 +80,10 @@ def compute_maps(
     b, w = m.shape[:2]
     msum = np.maximum(m.sum(axis=(1, 2)), 1e-3)
 
-    # clipped grey-world white balance on the object's pixels
-    mean_c = np.maximum(_masked_mean(rgb, m, msum), 1e-3)  # (b, 3)
-    gains = np.clip(mean_c.mean(axis=1, keepdims=True) / mean_c, 1.0 / max_wb_gain, max_wb_gain)
-    rgb = rgb * gains[:, None, None, :].astype(np.float32)
+    if max_wb_gain > 1.0:  # clipped grey-world white balance on the object's pixels
+        mean_c = np.maximum(_masked_mean(rgb, m, msum), 1e-3)  # (b, 3)
+        gains = np.clip(mean_c.mean(axis=1, keepdims=True) / mean_c, 1.0 / max_wb_gain, max_wb_gain)
+        rgb = rgb * gains[:, None, None, :].astype(np.float32)
 
     r, g, bl = rgb[..., 0], rgb[..., 1], rgb[..., 2]
     vmax = np.maximum(np.maximum(r, g), bl)
@@ -130,9 +128,7 @@ def compute_maps(
         edge_mag=edge_mag,
         edge_ori=edge_ori,
         hue=hue,
-        sat=sat.astype(np.float32),
         chroma_w=chroma_w,
         achro_w=achro_w,
-        value=vmax.astype(np.float32),
         value_rel=value_rel.astype(np.float32),
     )

@@ -6,13 +6,17 @@ Each patch vector concatenates weighted, separately normalised blocks:
   and of its 3 x 3 and 5 x 5 cell neighbourhoods (spatial context);
 * ``edge3/7``: signed silhouette-normal histograms (8 bins) over the 3 x 3 and 7 x 7
   neighbourhoods (where, and which way, the outline runs near the patch);
-* ``colour1/3``: hue histogram (chromatic pixels) + 2 relative-brightness bins (achromatic
+* ``colour1/3``: hue histogram (chromatic pixels) + 3 relative-brightness bins (achromatic
   pixels) of the cell and of its 3 x 3 neighbourhood, square-rooted (Hellinger);
-* ``position``: Fourier encoding of the patch centre relative to the mask centroid in
-  units of the mask's RMS radius; the dot product of two encodings is a smooth function
-  of the distance between the two positions (1 at distance 0), whatever the positions.
+* ``position``: Fourier encoding of the patch centre in the mask frame (relative to the
+  centroid, in RMS radii); the dot product of two encodings is a smooth function of the
+  distance between the two positions (1 at distance 0), whatever the positions.
 
-Nothing here is rotation invariant: orientations are measured in the crop's frame.
+Orientations and positions are measured in the mask frame
+(:mod:`zeropose.visual.handcrafted_frame`): the crop's own axes when ``canonical_roll`` is
+off, the mask's major axis when it is on. Either way the descriptors are not rotation
+invariant as a whole: what lies where on the object, and which way its edges run, differs
+between viewpoints.
 """
 
 from __future__ import annotations
@@ -21,6 +25,7 @@ import numpy as np
 
 from zeropose.visual.handcrafted_bins import box_pool, normalise_block
 from zeropose.visual.handcrafted_cells import CellHistograms
+from zeropose.visual.handcrafted_frame import MaskFrame
 
 PATCH_BLOCKS = ("grad1", "grad3", "grad5", "edge3", "edge7", "colour1", "colour3", "position")
 
@@ -33,47 +38,35 @@ def position_frequencies(n_dirs: int, scales: tuple[float, ...]) -> np.ndarray:
     return np.concatenate([dirs * s for s in scales]).astype(np.float32)
 
 
-def mask_frame(mask: np.ndarray, coords: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Centroid (b, 2) as (x, y) and RMS radius (b,) of coverage maps mask (b, W, W) float32.
+def position_code(centres: np.ndarray, frame: MaskFrame, freqs: np.ndarray) -> np.ndarray:
+    """Encode patch centres (P, 2) (x, y) in the mask frame -> (b, P, 2F) float32.
 
-    coords: (W,) float32 pixel-centre coordinates in crop pixels.
+    Positions are relative to the centroid, rotated by -roll, in RMS radii. freqs: (F, 2)
+    float32. Unit norm: the dot product of two codes is the mean over the frequencies of
+    cos(freq . (u1 - u2)).
     """
-    msum = np.maximum(mask.sum(axis=(1, 2)), 1e-3)
-    px = mask.sum(axis=1)  # (b, W): profile along x
-    py = mask.sum(axis=2)
-    cx = px @ coords / msum
-    cy = py @ coords / msum
-    vx = px @ (coords**2) / msum - cx**2
-    vy = py @ (coords**2) / msum - cy**2
-    rms = np.sqrt(np.maximum(vx + vy, 1.0))
-    return np.stack([cx, cy], axis=1).astype(np.float32), rms.astype(np.float32)
-
-
-def position_code(centres: np.ndarray, centroid: np.ndarray, rms: np.ndarray, freqs: np.ndarray) -> np.ndarray:
-    """Encode patch centres (P, 2) (x, y) relative to centroid (b, 2) / rms (b,) -> (b, P, 2F).
-
-    freqs: (F, 2) float32. Unit norm: the dot product of two codes is the mean over the
-    frequencies of cos(freq . (u1 - u2)).
-    """
-    u = (centres[None, :, :] - centroid[:, None, :]) / rms[:, None, None]  # (b, P, 2)
-    phase = u @ freqs.T  # (b, P, F)
+    rel = centres[None, :, :] - frame.centroid[:, None, :]  # (b, P, 2)
+    c = np.cos(frame.roll)[:, None]
+    s = np.sin(frame.roll)[:, None]
+    inv = (1.0 / frame.rms)[:, None]
+    u = np.stack([(rel[..., 0] * c + rel[..., 1] * s) * inv, (rel[..., 1] * c - rel[..., 0] * s) * inv], axis=2)
+    phase = u[..., :1] * freqs[:, 0] + u[..., 1:] * freqs[:, 1]  # (b, P, F), no BLAS
     scale = np.float32(1.0 / np.sqrt(freqs.shape[0]))
     return np.concatenate([np.cos(phase), np.sin(phase)], axis=2).astype(np.float32) * scale
 
 
 def patch_blocks(
     cells: CellHistograms,
-    mask: np.ndarray,
+    frame: MaskFrame,
     centres: np.ndarray,
-    coords: np.ndarray,
     freqs: np.ndarray,
     grad_eps: float,
     edge_eps: float,
 ) -> dict[str, np.ndarray]:
     """Named descriptor blocks, each (b, P, k) float32 with norm <= 1 (P = G^2).
 
-    mask: (b, W, W) float32 coverage; centres: (P, 2) patch centres (x, y) in crop pixels;
-    coords: (W,) working pixel centres in crop pixels; freqs: (F, 2) position frequencies.
+    centres: (P, 2) float32 patch centres (x, y) in crop pixels; freqs: (F, 2) float32
+    position frequencies (radians per RMS radius).
     """
     b, g = cells.grad.shape[:2]
     n = g * g
@@ -89,7 +82,6 @@ def patch_blocks(
         tot = pooled.sum(axis=2, keepdims=True)
         return np.sqrt(pooled / np.maximum(tot, 1e-6)) * (tot > 1e-6)
 
-    centroid, rms = mask_frame(mask, coords)
     return {
         "grad1": hog(cells.grad, 0, grad_eps),
         "grad3": hog(cells.grad, 1, grad_eps),
@@ -98,5 +90,5 @@ def patch_blocks(
         "edge7": hog(edge8, 3, edge_eps),
         "colour1": colour(0),
         "colour3": colour(1),
-        "position": position_code(centres, centroid, rms, freqs),
+        "position": position_code(centres, frame, freqs),
     }

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 import trimesh
 
-from zeropose.geometry import look_at
+from zeropose.geometry import look_at, rotation_angle_deg
 
 FX = FY = 600.0
 CX, CY = 320.0, 240.0
@@ -62,7 +62,8 @@ def camera_on_direction(s: SurfaceSamples, direction, distance: float = 500.0, i
     return T
 
 
-def visible_mask(s: SurfaceSamples, cam_from_model: np.ndarray, cell_px: float = 2.0, tol_mm: float = 3.0) -> np.ndarray:
+def visible_mask(s: SurfaceSamples, cam_from_model: np.ndarray, cell_px: float = 2.0,
+                 tol_mm: float = 3.0) -> np.ndarray:
     """(N,) bool: samples front-facing and unoccluded for the camera (z-buffer on pixel cells)."""
     R, t = cam_from_model[:3, :3], cam_from_model[:3, 3]
     pc = s.points @ R.T + t
@@ -111,3 +112,8 @@ def scene_points(s: SurfaceSamples, cam_from_model: np.ndarray, max_points: int 
 
 
 OCTANTS = np.array([[x, y, z] for x in (1, -1) for y in (1, -1) for z in (1, -1)], dtype=np.float64)
+
+
+def pose_errors(T_est: np.ndarray, T_gt: np.ndarray) -> tuple[float, float]:
+    """(rotation error in degrees, translation error in mm) between two (4, 4) poses."""
+    return rotation_angle_deg(T_est[:3, :3], T_gt[:3, :3]), float(np.linalg.norm(T_est[:3, 3] - T_gt[:3, 3]))

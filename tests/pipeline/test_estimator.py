@@ -1,0 +1,126 @@
+"""End to end on a rendered tabletop: two objects, five instances, a distractor."""
+
+import numpy as np
+import pytest
+
+from scenes import add_depth_noise, build_scene, object_a, object_b
+
+from zeropose.geometry import rotation_angle_deg
+from zeropose.mesh import load_mesh
+from zeropose.onboarding import OnboardingConfig, onboard
+from zeropose.pipeline import BackendMismatchError, Estimator, Frame, PipelineConfig, draw_overlay
+from zeropose.render import Renderer
+
+
+@pytest.fixture(scope="module")
+def world():
+    ren = Renderer()
+    sets = []
+    for oid, mesh in (("A", object_a()), ("B", object_b())):
+        model = load_mesh(mesh.export(file_type="ply"), units="mm", file_type="ply")
+        sets.append(onboard(model, OnboardingConfig(num_templates=42), object_id=oid, renderer=ren))
+    models, poses, ids, K = build_scene()
+    scene = ren.render_scene(models, poses, K, (640, 480), shading="lit", light_intensity=2.0)
+    ren.close()
+    truth = [(oid, T) for oid, T in zip(ids, poses) if oid is not None]
+    return sets, scene, truth, K
+
+
+@pytest.fixture(scope="module")
+def estimator():
+    return Estimator(PipelineConfig())
+
+
+def _match(result, truth, sets):
+    """For each GT instance, the found instance of the same id closest in position."""
+    diam = {ts.object_id: ts.diameter for ts in sets}
+    out = []
+    for oid, T in truth:
+        best = None
+        for inst in result.instances:
+            if inst.object_id != oid or inst.pose is None:
+                continue
+            et = float(np.linalg.norm(inst.pose.t - T[:3, 3]))
+            if best is None or et < best[0]:
+                best = (et, rotation_angle_deg(inst.pose.R, T[:3, :3]), inst)
+        out.append((oid, T, best, diam[oid]))
+    return out
+
+
+def _mssd(T_est, T_gt, pts):
+    a = pts @ T_est[:3, :3].T + T_est[:3, 3]
+    b = pts @ T_gt[:3, :3].T + T_gt[:3, 3]
+    return float(np.linalg.norm(a - b, axis=1).max())
+
+
+def test_every_instance_found_with_exact_depth(world, estimator):
+    sets, scene, truth, K = world
+    result = estimator.estimate(Frame.create(scene.rgb, scene.depth, K, 1.0), sets)
+    for oid, T, best, _ in _match(result, truth, sets):
+        assert best is not None, f"instance of {oid} at {T[:3, 3].round()} not found"
+        et, er, _ = best
+        assert et < 5.0 and er < 5.0, f"{oid} at {T[:3, 3].round()}: {et:.1f} mm, {er:.1f} deg"
+    found = {(i.object_id) for i in result.instances}
+    assert found == {"A", "B"}
+    assert len(result.instances) == len(truth), [(i.object_id, i.bbox, round(i.score, 3)) for i in result.instances]
+    t = result.timings
+    assert t.total >= t.discovery + t.orientation + t.registration - 1e-6 > 0
+
+
+def test_noisy_depth_within_bop_mssd_bound(world, estimator):
+    sets, scene, truth, K = world
+    depth = add_depth_noise(scene.depth, np.random.default_rng(0))
+    result = estimator.estimate(Frame.create(scene.rgb, depth, K, 1.0), sets)
+    pts = {ts.object_id: ts.model_points.astype(np.float64) for ts in sets}
+    for oid, T, best, d in _match(result, truth, sets):
+        assert best is not None, f"instance of {oid} not found"
+        err = _mssd(best[2].pose.cam_from_model, T, pts[oid])
+        assert err < 0.1 * d, f"{oid}: MSSD {err:.1f} mm > 0.1 x {d:.0f}"
+
+
+def test_result_types_and_overlay(world, estimator):
+    sets, scene, truth, K = world
+    frame = Frame.create(scene.rgb, scene.depth, K, 1.0, object_ids=["B"])
+    result = estimator.estimate(frame, sets)
+    assert result.instances and all(i.object_id == "B" for i in result.instances)
+    inst = result.instances[0]
+    assert inst.mask.shape == (480, 640) and inst.mask.dtype == bool
+    assert 0 <= inst.score <= 1 and 0 <= inst.pose.depth_fit <= 1 and inst.pose.chamfer_mm >= 0
+    rle = inst.rle()
+    assert rle["size"] == [480, 640] and isinstance(rle["counts"], str)
+    overlay = draw_overlay(frame, result, sets)
+    assert overlay.shape == (480, 640, 3) and (overlay != frame.rgb).any()
+    with pytest.raises(AttributeError):
+        inst.score = 0.0  # frozen
+
+
+def test_gt_masks_bypass_discovery(world, estimator):
+    sets, scene, truth, K = world
+    masks = [(oid, scene.instance == i + 1) for i, (oid, _) in enumerate(truth)]
+    result = estimator.estimate(Frame.create(scene.rgb, scene.depth, K, 1.0), sets, masks=masks)
+    assert len(result.instances) == len(truth)
+
+
+def test_unknown_object_and_backend_mismatch(world):
+    sets, scene, truth, K = world
+    est = Estimator(PipelineConfig())
+    with pytest.raises(ValueError, match="no templates"):
+        est.estimate(Frame.create(scene.rgb, scene.depth, K, 1.0, object_ids=["nope"]), sets)
+
+    class OtherVisual:
+        name, version, crop_size = "other", "9", 224
+
+        def embed(self, crops, masks):  # pragma: no cover - never reached
+            raise AssertionError
+
+    with pytest.raises(BackendMismatchError, match="other"):
+        Estimator(PipelineConfig(), visual=OtherVisual()).estimate(Frame.create(scene.rgb, scene.depth, K, 1.0), sets)
+
+
+def test_deterministic(world, estimator):
+    sets, scene, truth, K = world
+    frame = Frame.create(scene.rgb, scene.depth, K, 1.0)
+    a, b = estimator.estimate(frame, sets), estimator.estimate(frame, sets)
+    assert [i.object_id for i in a.instances] == [i.object_id for i in b.instances]
+    for x, y in zip(a.instances, b.instances):
+        assert np.array_equal(x.pose.cam_from_model, y.pose.cam_from_model)

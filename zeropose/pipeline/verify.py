@@ -1,0 +1,116 @@
+"""Pose verification beyond the paper: near-symmetric flips, ICP, depth and colour agreement.
+
+Box-like and basket-like objects look almost the same turned 180 degrees about one of their
+axes; Chamfer distance from the scene to the model cannot tell the two apart. Each flip of the
+registered pose about the model's bounding-box axes (through its centre) is refined by ICP of
+the scene points onto the model surface and scored by how well it explains the observation:
+the depth fit, plus colour agreement when the model has colours.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from zeropose.geometry.camera import project
+from zeropose.geometry.checks import check_shape
+from zeropose.geometry.transforms import apply_transform, invert_transform
+from zeropose.pipeline.fit import depth_fit, visible_points
+
+
+@dataclass(frozen=True)
+class Hypothesis:
+    cam_from_model: np.ndarray
+    depth_fit: float
+    colour: float  # -1..1 agreement of model and observed colours (0 when unknown)
+    quality: float
+
+
+def flips_about_center(center: np.ndarray) -> list[np.ndarray]:
+    """The three 180-degree ``model_from_model`` turns (4, 4) about the bbox axes through ``center``."""
+    c = np.asarray(center, dtype=np.float64).reshape(3)
+    out = []
+    for axis in range(3):
+        R = -np.eye(3)
+        R[axis, axis] = 1.0
+        T = np.eye(4)
+        T[:3, :3] = R
+        T[:3, 3] = c - R @ c
+        out.append(T)
+    return out
+
+
+def colour_agreement(
+    cam_from_model: np.ndarray, model_points: np.ndarray, model_colors: np.ndarray, rgb: np.ndarray, depth_mm: np.ndarray,
+    K: np.ndarray, tol_mm: float,
+) -> float:
+    """Correlation (-1..1) of model colours (N, 3) uint8 and observed colours at the visible,
+    depth-agreeing points, per channel after removing each side's mean (robust to lighting
+    gain and offset); 0 when fewer than 20 points can be compared or colours are flat."""
+    check_shape("model_colors", model_colors, (len(model_points), 3))
+    H, W = depth_mm.shape
+    pts = apply_transform(cam_from_model, np.asarray(model_points, np.float64))
+    vis, uv = visible_points(pts, K, (W, H), tol_mm)
+    if vis.sum() < 20:
+        return 0.0
+    u, v = uv[vis, 0], uv[vis, 1]
+    z_obs = depth_mm[v, u]
+    ok = (z_obs > 0) & (np.abs(z_obs - pts[vis, 2]) <= tol_mm)
+    if ok.sum() < 20:
+        return 0.0
+    obs = rgb[v[ok], u[ok]].astype(np.float64)
+    mod = model_colors[vis][ok].astype(np.float64)
+    obs -= obs.mean(axis=0)
+    mod -= mod.mean(axis=0)
+    den = np.sqrt((obs**2).sum() * (mod**2).sum())
+    if den < 1e-6 or np.sqrt((mod**2).mean()) < 4.0:
+        return 0.0
+    return float((obs * mod).sum() / den)
+
+
+def refine_to_scene(cam_from_model: np.ndarray, scene_pts: np.ndarray, model_pts: np.ndarray, cut_mm: float) -> np.ndarray:
+    """ICP of the scene points (N, 3) mm onto the model surface samples (M, 3) mm from a pose."""
+    from zeropose.registration.icp import icp
+
+    cuts = [cut_mm * f for f in (2.0, 1.5, 1.0, 0.7, 0.5, 0.5, 0.5, 0.5)]
+    res = icp(np.asarray(scene_pts, np.float64), np.asarray(model_pts, np.float64), invert_transform(cam_from_model), cuts)
+    T = getattr(res, "target_from_source", None)
+    if T is None:
+        T = res.transform
+    return invert_transform(T)
+
+
+def verify_pose(
+    cam_from_model: np.ndarray,
+    scene_pts: np.ndarray,
+    model_points: np.ndarray,
+    model_colors: np.ndarray | None,
+    center: np.ndarray,
+    rgb: np.ndarray,
+    depth_mm: np.ndarray,
+    K: np.ndarray,
+    tol_mm: float,
+    colour_weight: float = 0.5,
+    margin: float = 0.02,
+) -> Hypothesis:
+    """The best of the pose and its three flips (each ICP-refined), by depth fit + colour."""
+
+    def score(T: np.ndarray) -> Hypothesis:
+        fit = depth_fit(T, model_points, depth_mm, K, tol_mm)
+        col = 0.0
+        if model_colors is not None:
+            col = colour_agreement(T, model_points, model_colors, rgb, depth_mm, K, tol_mm)
+        return Hypothesis(T, fit, col, fit + colour_weight * col)
+
+    base = score(cam_from_model)
+    best = base
+    for F in flips_about_center(center):
+        try:
+            T = refine_to_scene(cam_from_model @ F, scene_pts, model_points, tol_mm)
+        except (ValueError, np.linalg.LinAlgError):
+            continue
+        h = score(T)
+        if h.quality > best.quality + margin:
+            best = h
+    return best

@@ -1,0 +1,45 @@
+"""Scoring pose hypotheses by geometric overlap (used to rank RANSAC samples and runners-up)."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from scipy.spatial import cKDTree
+
+from zeropose.geometry.transforms import invert_transform
+from zeropose.registration.distance_field import DistanceField
+
+
+def overlap_scorer(
+    field: DistanceField, model_pts: np.ndarray, thr: float
+) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """Scorer for :func:`ransac_rigid`: overlap of posed model points with a scene distance field.
+
+    ``model_pts`` (P, 3) float. For rotations (B, 3, 3) and translations (B, 3) mapping model to
+    scene, returns (B,) ``sum_p max(0, 1 - d_p^2 / thr^2)``, d the distance to the scene.
+    """
+    pts_t = np.ascontiguousarray(np.asarray(model_pts, dtype=np.float64).T)  # (3, P)
+
+    def score(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+        moved = (R.reshape(-1, 3) @ pts_t).reshape(len(R), 3, -1) + t[:, :, None]  # (B, 3, P)
+        d = field.query_coords(moved[:, 0], moved[:, 1], moved[:, 2])
+        return np.maximum(1.0 - (d * (1.0 / thr)) ** 2, 0.0).sum(axis=1)  # inf -> 0
+
+    return score
+
+
+def rank_by_overlap(
+    scene_from_model: np.ndarray, scene_pts: np.ndarray, model_pts: np.ndarray, thr: float
+) -> np.ndarray:
+    """Order (H,) of hypotheses (H, 4, 4) by decreasing overlap of the scene with the posed model.
+
+    Overlap: ``sum max(0, 1 - d^2 / thr^2)`` over scene points (S, 3) float, d the exact
+    distance to the nearest model point (M, 3) float. Stable: ties keep the input order.
+    """
+    inv = np.stack([invert_transform(T) for T in scene_from_model])  # model_from_scene
+    moved = np.einsum("hij,sj->hsi", inv[:, :3, :3], np.asarray(scene_pts, dtype=np.float64)) + inv[:, None, :3, 3]
+    d, _ = cKDTree(np.asarray(model_pts, dtype=np.float64)).query(moved.reshape(-1, 3), k=1, distance_upper_bound=thr)
+    d = d.reshape(len(inv), len(scene_pts))
+    score = np.where(np.isfinite(d), 1.0 - (d / thr) ** 2, 0.0).sum(axis=1)
+    return np.argsort(-score, kind="stable")
