@@ -229,16 +229,18 @@ async def _sample_rss(client: Client, pid: int | None, stop: asyncio.Event) -> N
 
 
 async def _onboarding_loop(client: Client, stop: asyncio.Event) -> None:
-    """One onboarding job at a time until ``stop``: other meshes and option sets (new objects)."""
+    """One onboarding job at a time until ``stop``: both meshes, 42 and 162 templates, lit and
+    flat, each upload a new object (trailing newlines make new bytes)."""
     variants = [(MESHES / name, {"num_templates": n, "shading": sh})
-                for n in (42, 162, 6) for sh in ("lit", "flat") for name in ("obj_000001.ply", "obj_000002.ply")]
-    for path, options in variants:
-        if stop.is_set():
-            return
-        created = await client.upload(path, options)
-        if not created.get("created", True):
-            continue
-        job = created["job"]
+                for n in (42, 162) for sh in ("lit", "flat") for name in ("obj_000001.ply", "obj_000002.ply")]
+    i = 0
+    while not stop.is_set():
+        path, options = variants[i % len(variants)]
+        i += 1
+        r = await client.http.post("/v1/objects", files={"file": (path.name, path.read_bytes() + b"\n" * i)},
+                                   data={"name": f"{path.stem}-{i}", "units": "mm", "options": json.dumps(options)})
+        r.raise_for_status()
+        job = r.json()["job"]
         t0 = time.monotonic()
         while not stop.is_set():
             job = (await client.http.get(f"/v1/jobs/{job['id']}")).json()

@@ -41,7 +41,11 @@ def main() -> None:
     sources.update({k: v for k, v in SHARED_MESHES.items() if Path(v[0]).exists()})
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
-        # warm the GL context once so the first object does not pay for it
+        # warm the GL context and open3d's import (a one-off per process, paid at service
+        # start-up) so the first object does not pay for them
+        from zeropose.registration._open3d import require_open3d
+
+        require_open3d()
         warm = load_mesh(sources["ref_20k_faces"][0], units="mm", file_type="ply")
         renderer.render(warm, __import__("numpy").eye(4) @ _pose(), _K(), (64, 64))
         for name, (src, units) in sources.items():

@@ -180,7 +180,21 @@ def onboarding_throughput(setup: Setup, objects: int, templates: int, seed0: int
     _wait(http, jobs)
     wall = time.perf_counter() - t0
     http.close()
-    return {"objects_per_min": 60.0 * objects / wall, "wall_s": wall}
+    return {"objects_per_min": 60.0 * objects / wall, "wall_s": wall, "ran_on": _ran_on(setup, jobs)}
+
+
+def _ran_on(setup: Setup, job_ids: list[str]) -> int:
+    """How many distinct worker processes ran these jobs."""
+    from sqlalchemy import select
+
+    from app.db.engine import make_engine
+    from app.db.models import Job
+
+    engine = make_engine(setup.settings.resolved_database_url)
+    with engine.connect() as conn:
+        workers = set(conn.scalars(select(Job.worker).where(Job.id.in_(job_ids))))
+    engine.dispose()
+    return len(workers)
 
 
 def main() -> None:
@@ -242,7 +256,7 @@ def main() -> None:
                 drop_database(pg, url)
     finally:
         _stop_services(handle)
-    print(table(rows, ["setup", "what", "req_per_s", "p50_s", "objects_per_min", "wall_s"]))
+    print(table(rows, ["setup", "what", "req_per_s", "p50_s", "objects_per_min", "ran_on", "wall_s"]))
     print(f"estimate throughput, 2 replicas / 1 replica: {est2['req_per_s'] / est1['req_per_s']:.2f}x; "
           f"1 replica / single-process sqlite: {est1['req_per_s'] / est['req_per_s']:.2f}x")
     print(f"onboarding throughput, 2 workers / 1 worker: {onb2['objects_per_min'] / onb1['objects_per_min']:.2f}x; "

@@ -94,7 +94,8 @@ def make_celery(settings: Settings) -> Any:
         enable_utc=True,
     )
 
-    @capp.task(name=TASK_NAME, bind=True, acks_late=True, reject_on_worker_lost=True, max_retries=None)
+    @capp.task(name=TASK_NAME, bind=True, acks_late=True, reject_on_worker_lost=True, max_retries=None,
+               default_retry_delay=settings.job_retry_backoff_s)
     def onboard_object(self: Any, job_id: str) -> str:
         """Onboard the object of job ``job_id`` (idempotent: the job row decides)."""
         try:
@@ -116,7 +117,7 @@ def make_celery(settings: Settings) -> Any:
         if d.retry_in_s is not None:
             due = utcnow() + dt.timedelta(seconds=d.retry_in_s)
             if mark_dispatched(deps.sessions, job_id, due):
-                raise self.retry(countdown=d.retry_in_s or None, queue=settings.celery_queue)
+                raise self.retry(countdown=d.retry_in_s, queue=settings.celery_queue)  # 0: at once
         return d.outcome
 
     return capp

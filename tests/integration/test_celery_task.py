@@ -8,6 +8,7 @@ import datetime as dt
 import socket
 import subprocess
 import sys
+import time
 
 import pytest
 
@@ -115,3 +116,42 @@ def test_backoff_doubles_and_is_capped(idle):
     settings = idle[2].settings
     seq = [backoff_s(settings, n) for n in range(1, 16)]
     assert all(b == min(2 * a, 600.0) for a, b in zip(seq, seq[1:])) and seq[-1] == 600.0
+
+
+class _Broker:
+    """Stands in for the Celery app on the sending side: records sends, or fails like a dead Redis."""
+
+    def __init__(self, fail: bool = False) -> None:
+        self.fail = fail
+        self.sent: list[str] = []
+
+    def send_task(self, name, args, queue, countdown=None):
+        assert name == "zeropose.onboard_object" and countdown is None
+        if self.fail:
+            raise ConnectionError("Redis is down")
+        self.sent.append(args[0])
+
+    def close(self) -> None:
+        pass
+
+
+def test_the_sweeper_sends_what_could_not_be_sent_and_takes_back_dead_workers_jobs(idle):
+    from app.jobs.celery_runner import CeleryJobRunner
+
+    client, keys, services = idle
+    deps = services.job_deps
+    queued, stuck = _upload(client, keys, 54), _upload(client, keys, 55)
+    runner = CeleryJobRunner(deps, _Broker(fail=True))
+    runner.submit(queued)  # the broker is down: no error for the uploader, nothing recorded
+    with services.sessions() as s:
+        assert s.get(Job, queued).dispatched_at is None
+    _set_running(services, stuck, f"{socket.gethostname()}:{_dead_pid()}:abcd1234", utcnow())
+
+    runner.celery = broker = _Broker()
+    time.sleep(services.settings.job_sweep_interval_s + 0.1)  # queued long enough that nobody is sending it now
+    runner.sweep()
+    assert sorted(broker.sent) == sorted([queued, stuck])
+    with services.sessions() as s:
+        assert s.get(Job, stuck).status == JobStatus.QUEUED and s.get(Job, stuck).error_code == "worker_lost"
+    runner.sweep()  # both were sent just now: not again before job_redispatch_s
+    assert sorted(broker.sent) == sorted([queued, stuck])

@@ -5,13 +5,16 @@ Upload through replica A, onboard on whichever worker takes it, estimate through
 template cache in A follows a change made elsewhere; a second delivery of a finished job does
 nothing; transient errors are retried with backoff then fail with the reason; a queued job
 nobody sent is picked up by a replica's sweeper; a delete through B is a 404 on A; a worker
-killed with SIGKILL mid-job leaves the job to the other worker (run last: it kills one).
+stopped with SIGTERM mid-job hands it over without using an attempt; a worker killed with
+SIGKILL mid-job leaves the job to the other worker (the last two stop workers: they run last).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import signal
+import socket
 import time
 import uuid
 
@@ -88,7 +91,7 @@ def cluster(pg_admin, tmp_path_factory):
     celery_app = make_celery(settings)
     try:
         a, b = c.start_replica("api-a"), c.start_replica("api-b")
-        w1, w2 = c.start_worker("w1"), c.start_worker("w2")
+        w1, w2 = c.start_worker("w1"), c.start_worker("w2", pool="threads")  # both kinds of pool
         c.wait_replicas([a, b])
         c.wait_workers(celery_app, [w1, w2])
         yield {"c": c, "a": Api(a.url, key), "b": Api(b.url, key), "sessions": sessions, "settings": settings,
@@ -231,18 +234,54 @@ def test_delete_through_b_is_a_404_on_a(cluster):
     assert not any(blobs.exists(k) for k in keys)
 
 
-def test_a_worker_killed_mid_job_leaves_it_to_the_other(cluster):
-    a, b, c, sessions = cluster["a"], cluster["b"], cluster["c"], cluster["sessions"]
-    cr = a.upload(box_ply(seed=600), "slow", num_templates=162)
-    jid = cr["job"]["id"]
+def _consume(cluster, worker, on: bool) -> None:
+    """Make ``worker`` stop or resume taking tasks from the queue (Celery remote control)."""
+    dest = [f"{worker.name}@{socket.gethostname()}"]
+    queue = cluster["settings"].celery_queue
+    ctl = cluster["celery"].control
+    replies = (ctl.add_consumer(queue, destination=dest, reply=True) if on
+               else ctl.cancel_consumer(queue, destination=dest, reply=True))
+    assert replies, f"no reply from {dest}"
+
+
+def _wait_running(sessions, jid: str) -> Job:
     deadline = time.monotonic() + 120
     while True:  # running, with some progress: well inside the work
         row = _job_row(sessions, jid)
         if row.status == JobStatus.RUNNING and row.progress_done > 0:
-            break
+            return row
         assert row.status in (JobStatus.QUEUED, JobStatus.RUNNING), row.status
-        assert time.monotonic() < deadline, "the slow job never started"
+        assert time.monotonic() < deadline, "the job never started"
         time.sleep(0.05)
+
+
+def test_a_worker_stopped_with_sigterm_hands_its_job_over_without_using_an_attempt(cluster):
+    a, b, c, sessions = cluster["a"], cluster["b"], cluster["c"], cluster["sessions"]
+    w1, w2 = cluster["workers"]  # w2: --pool threads (the running job sees the shutdown)
+    _consume(cluster, w1, on=False)
+    try:
+        cr = a.upload(box_ply(seed=650), "handed over", num_templates=162)
+        jid = cr["job"]["id"]
+        assert c.worker_of(_wait_running(sessions, jid).worker) is w2
+        w2.popen.send_signal(signal.SIGTERM)
+        assert w2.popen.wait(60) == 0
+        row = _job_row(sessions, jid)
+        assert row.status == JobStatus.QUEUED and row.attempts == 0, (row.status, row.attempts)
+    finally:
+        _consume(cluster, w1, on=True)
+    job = b.wait_job(jid, timeout=240)
+    assert job["status"] == "succeeded" and job["attempts"] == 1, job
+    assert c.worker_of(_job_row(sessions, jid).worker) is w1
+    w3 = c.start_worker("w3")
+    c.wait_workers(cluster["celery"], [w3])
+    cluster["workers"][:] = [w1, w3]
+
+
+def test_a_worker_killed_mid_job_leaves_it_to_the_other(cluster):
+    a, b, c, sessions = cluster["a"], cluster["b"], cluster["c"], cluster["sessions"]
+    cr = a.upload(box_ply(seed=600), "slow", num_templates=162)
+    jid = cr["job"]["id"]
+    row = _wait_running(sessions, jid)
     victim = c.worker_of(row.worker)
     assert victim in cluster["workers"]
     survivor = next(w for w in cluster["workers"] if w is not victim)

@@ -124,7 +124,7 @@ def template_set_to_bytes(ts: TemplateSet) -> bytes:
     """Deterministic compressed npz bytes of a template set."""
     arrays = template_set_to_arrays(ts)
     buf = io.BytesIO()
-    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=6) as zf:
+    with zipfile.ZipFile(buf, "w", compression=zipfile.ZIP_DEFLATED, compresslevel=1) as zf:
         for name in sorted(arrays):
             member = io.BytesIO()
             np.lib.format.write_array(member, np.asanyarray(arrays[name]), allow_pickle=False)
