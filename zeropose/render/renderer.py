@@ -54,14 +54,19 @@ class Renderer:
     """Offscreen pyrender renderer owning its GL context in a dedicated thread.
 
     ``mesh_cache`` pyrender meshes (GPU buffers) are kept for the most recent distinct meshes.
+    ``recycle_after``: the GL context is rebuilt after this many rendered images (pyrender on
+    OSMesa keeps ~3 MB per lit render until its context is destroyed; measured: +130 MB per
+    42 lit templates with one long-lived context, flat with recycling).
     """
 
-    def __init__(self, mesh_cache: int = 16) -> None:
+    def __init__(self, mesh_cache: int = 16, recycle_after: int = 84) -> None:
         self._tasks: "queue.Queue[tuple[Callable[[], Any], Future] | None]" = queue.Queue()
         self._mesh_cache_size = mesh_cache
         self._meshes: "OrderedDict[int, tuple[Any, Any]]" = OrderedDict()
         self._renderer = None
         self._size: tuple[int, int] | None = None
+        self._recycle_after = max(1, int(recycle_after))
+        self._rendered = 0
         self._thread = threading.Thread(target=self._loop, name="zeropose-gl", daemon=True)
         self._closed = False
         self._thread.start()
@@ -112,6 +117,11 @@ class Renderer:
         from zeropose.render.gl import import_pyrender
 
         pyrender = import_pyrender()
+        if self._renderer is not None and self._rendered >= self._recycle_after:
+            self._renderer.delete()
+            self._renderer = None
+            self._meshes.clear()
+            self._rendered = 0
         if self._renderer is None:
             self._renderer = pyrender.OffscreenRenderer(width, height)
         elif self._size != (width, height):
@@ -191,6 +201,7 @@ class Renderer:
             for cam_from_model in poses:
                 scene.set_pose(cam_node, invert_transform(cam_from_model) @ _CV_TO_GL)
                 color, depth = r.render(scene, flags=flags)
+                self._rendered += 1
                 depth = np.ascontiguousarray(depth, dtype=np.float32)
                 outs.append(RenderOutput(np.ascontiguousarray(color[:, :, :3]), depth, depth > 0))
             return outs
@@ -240,6 +251,7 @@ class Renderer:
                 for lp in extra_light_poses:
                     scene.add(pyrender.PointLight(color=np.asarray(light_color, float), intensity=light_intensity * 2e5), pose=lp)
             color, depth = r.render(scene, flags=flags)
+            self._rendered += 2
             seg_map = {node: np.array([i + 1, 0, 0], dtype=np.uint8) for i, node in enumerate(nodes)}
             seg, _ = r.render(scene, flags=pyrender.RenderFlags.SEG, seg_node_map=seg_map)
             inst = seg[:, :, 0].astype(np.int32) - 1
