@@ -3,7 +3,12 @@
 from __future__ import annotations
 
 import os
+import re
 import resource
+import signal
+import socket
+import subprocess
+import sys
 import time
 from contextlib import contextmanager
 from pathlib import Path
@@ -50,3 +55,64 @@ def _fmt(v) -> str:
     if isinstance(v, float):
         return f"{v:.3f}"
     return "" if v is None else str(v)
+
+
+def free_port() -> int:
+    """A free TCP port on 127.0.0.1."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+class ServerProcess:
+    """``python -m app.cli serve --dev-key`` on a free loopback port, data under ``workdir``.
+
+    ``env`` adds settings (``ZEROPOSE_*``); ``.url``, ``.key`` (the printed admin key), ``.pid``.
+    """
+
+    def __init__(self, workdir: Path, env: dict[str, str], ready_timeout_s: float = 180.0) -> None:
+        import httpx
+
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.workdir = workdir
+        full_env = {**os.environ, "ZEROPOSE_DATA_DIR": str(workdir / "data"), "ZEROPOSE_LOG_LEVEL": "WARNING",
+                    "ZEROPOSE_JOB_WORKERS": "1", "PYOPENGL_PLATFORM": os.environ.get("PYOPENGL_PLATFORM", "osmesa"), **env}
+        self._out = (workdir / "server-stdout.txt").open("w+")
+        self._err = (workdir / "server-stderr.txt").open("w+")
+        self.proc = subprocess.Popen(
+            [sys.executable, "-m", "app.cli", "serve", "--host", "127.0.0.1", "--port", str(self.port), "--dev-key"],
+            cwd=ROOT, env=full_env, stdout=self._out, stderr=self._err)
+        deadline = time.monotonic() + ready_timeout_s
+        while True:
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"server exited: {(workdir / 'server-stderr.txt').read_text()[-2000:]}")
+            try:
+                if httpx.get(f"{self.url}/readyz", timeout=2).status_code == 200:
+                    break
+            except httpx.TransportError:
+                pass
+            if time.monotonic() > deadline:
+                raise RuntimeError(f"server not ready after {ready_timeout_s:.0f} s")
+            time.sleep(0.2)
+        m = re.search(r"admin API key \(shown once\): (zp_\S+)", (workdir / "server-stdout.txt").read_text())
+        if not m:
+            raise RuntimeError("the server printed no admin key")
+        self.key = m.group(1)
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def stop(self) -> int | None:
+        """SIGTERM, wait up to 60 s, then kill; returns the exit code."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(60)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(10)
+        self._out.close()
+        self._err.close()
+        return self.proc.returncode

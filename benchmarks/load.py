@@ -21,11 +21,6 @@ import asyncio
 import dataclasses
 import io
 import json
-import os
-import re
-import signal
-import socket
-import subprocess
 import sys
 import tempfile
 import time
@@ -35,11 +30,11 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-ROOT = Path(__file__).resolve().parents[1]
-REAL = Path(os.environ.get("ZEROPOSE_SHARED", ROOT.parent / "shared")) / "data" / "real"
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # also when loaded from a file path (tests)
+from _common import REAL, YCBV_K, ServerProcess  # noqa: E402
+
 POSECNN = REAL / "ycbv-frames-no-gt" / "posecnn"
 MESHES = REAL / "meshes" / "ycbv"
-YCBV_K = [[1066.778, 0.0, 312.9869], [0.0, 1067.487, 241.3109], [0.0, 0.0, 1.0]]
 
 
 @dataclass(frozen=True)
@@ -106,59 +101,12 @@ def load_frame(index: int, scale: int) -> tuple[bytes, bytes, list[list[float]]]
     return png(a), png(d), K
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class Server:
-    """``python -m app.cli serve`` on a free loopback port and a temporary data folder."""
-
-    def __init__(self, cfg: LoadConfig, workdir: Path) -> None:
-        self.port = _free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        env = {**os.environ, "ZEROPOSE_DATA_DIR": str(workdir / "data"), "ZEROPOSE_POOL_SIZE": str(cfg.pool_size),
-               "ZEROPOSE_QUEUE_SIZE": str(cfg.queue_size), "ZEROPOSE_REQUEST_TIMEOUT_S": str(cfg.request_timeout_s),
-               "ZEROPOSE_DEFAULT_NUM_TEMPLATES": str(cfg.num_templates), "ZEROPOSE_LOG_LEVEL": "WARNING",
-               "ZEROPOSE_JOB_WORKERS": "1", "PYOPENGL_PLATFORM": os.environ.get("PYOPENGL_PLATFORM", "osmesa")}
-        self.stdout = (workdir / "server-stdout.txt").open("w+")
-        self.stderr = (workdir / "server-stderr.txt").open("w+")
-        self.proc = subprocess.Popen([sys.executable, "-m", "app.cli", "serve", "--port", str(self.port)], cwd=workdir,
-                                     env=env, stdout=self.stdout, stderr=self.stderr)
-        self.workdir = workdir
-        deadline = time.monotonic() + 180
-        while True:
-            if self.proc.poll() is not None:
-                raise RuntimeError(f"server exited: {(workdir / 'server-stderr.txt').read_text()[-2000:]}")
-            try:
-                if httpx.get(f"{self.url}/readyz", timeout=2).status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            if time.monotonic() > deadline:
-                raise RuntimeError("server not ready after 180 s")
-            time.sleep(0.2)
-        m = re.search(r"admin API key \(shown once\): (zp_\S+)", (workdir / "server-stdout.txt").read_text())
-        if not m:
-            raise RuntimeError("no admin key printed")
-        self.key = m.group(1)
-
-    @property
-    def pid(self) -> int:
-        return self.proc.pid
-
-    def stop(self) -> int | None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(60)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(10)
-        self.stdout.close()
-        self.stderr.close()
-        return self.proc.returncode
+def start_server(cfg: LoadConfig, workdir: Path) -> ServerProcess:
+    """The service with this run's pool, queue, timeout and template settings."""
+    return ServerProcess(workdir, {
+        "ZEROPOSE_POOL_SIZE": str(cfg.pool_size), "ZEROPOSE_QUEUE_SIZE": str(cfg.queue_size),
+        "ZEROPOSE_REQUEST_TIMEOUT_S": str(cfg.request_timeout_s), "ZEROPOSE_DEFAULT_NUM_TEMPLATES": str(cfg.num_templates),
+    })
 
 
 def rss_mb(pid: int) -> float:
@@ -259,7 +207,7 @@ async def run_load(cfg: LoadConfig) -> Run:
         if cfg.url:
             url, key, pid = cfg.url, cfg.key, cfg.server_pid
         else:
-            server = Server(cfg, Path(tmp.name))
+            server = start_server(cfg, Path(tmp.name))
             url, key, pid = server.url, server.key, server.pid
         client = Client(url, key, cfg, run)
         stop_rss = asyncio.Event()

@@ -18,13 +18,7 @@ from __future__ import annotations
 import argparse
 import asyncio
 import json
-import os
-import re
 import shutil
-import signal
-import socket
-import subprocess
-import sys
 import tempfile
 import time
 from collections import Counter
@@ -33,7 +27,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 
-from _common import REAL, ROOT, YCBV_K, peak_rss_mb, table
+from _common import REAL, YCBV_K, ServerProcess, peak_rss_mb, table
 
 MESH = REAL / "meshes/ycbv/obj_000002.ply"
 POSECNN = REAL / "ycbv-frames-no-gt/posecnn"
@@ -45,59 +39,9 @@ STAGES = ["discovery", "proposals", "embedding", "orientation", "registration", 
           "decode_s", "templates_s", "queue_s", "request_s"]
 
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-class Server:
-    """The service in a subprocess on 127.0.0.1, data in ``workdir``."""
-
-    def __init__(self, workdir: Path, pool_size: int, queue_size: int) -> None:
-        self.port = _free_port()
-        self.url = f"http://127.0.0.1:{self.port}"
-        env = {**os.environ, "ZEROPOSE_DATA_DIR": str(workdir / "data"), "ZEROPOSE_POOL_SIZE": str(pool_size),
-               "ZEROPOSE_QUEUE_SIZE": str(queue_size), "ZEROPOSE_REQUEST_TIMEOUT_S": "240",
-               "ZEROPOSE_LOG_LEVEL": "WARNING", "ZEROPOSE_JOB_WORKERS": "1",
-               "PYOPENGL_PLATFORM": os.environ.get("PYOPENGL_PLATFORM", "osmesa")}
-        self._out = (workdir / "server-stdout.txt").open("w+")
-        self._err = (workdir / "server-stderr.txt").open("w+")
-        self.workdir = workdir
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "app.cli", "serve", "--host", "127.0.0.1", "--port", str(self.port), "--dev-key"],
-            cwd=ROOT, env=env, stdout=self._out, stderr=self._err)
-        self.key = self._wait_ready(240.0)
-
-    def _wait_ready(self, timeout: float) -> str:
-        deadline = time.monotonic() + timeout
-        while True:
-            if self.proc.poll() is not None:
-                raise RuntimeError(f"server exited: {(self.workdir / 'server-stderr.txt').read_text()[-2000:]}")
-            try:
-                if httpx.get(f"{self.url}/readyz", timeout=2).status_code == 200:
-                    break
-            except httpx.TransportError:
-                pass
-            if time.monotonic() > deadline:
-                raise RuntimeError(f"server not ready after {timeout:.0f} s")
-            time.sleep(0.25)
-        m = re.search(r"admin API key \(shown once\): (zp_\S+)", (self.workdir / "server-stdout.txt").read_text())
-        if not m:
-            raise RuntimeError("the server printed no admin key")
-        return m.group(1)
-
-    def stop(self) -> int | None:
-        if self.proc.poll() is None:
-            self.proc.send_signal(signal.SIGTERM)
-            try:
-                self.proc.wait(60)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait(10)
-        self._out.close()
-        self._err.close()
-        return self.proc.returncode
+def start_server(workdir: Path, pool_size: int, queue_size: int) -> ServerProcess:
+    return ServerProcess(workdir, {"ZEROPOSE_POOL_SIZE": str(pool_size), "ZEROPOSE_QUEUE_SIZE": str(queue_size),
+                                   "ZEROPOSE_REQUEST_TIMEOUT_S": "240"}, ready_timeout_s=240.0)
 
 
 def _client(url: str, key: str, n: int) -> httpx.AsyncClient:
@@ -215,7 +159,7 @@ def main() -> None:
     server = None
     try:
         t0 = time.perf_counter()
-        server = Server(workdir, args.pool_size, args.queue_size)
+        server = start_server(workdir, args.pool_size, args.queue_size)
         print(f"server ready on {server.url} in {time.perf_counter() - t0:.1f} s (pid {server.proc.pid})")
         t0 = time.perf_counter()
         object_id, job = asyncio.run(onboard_via_http(server.url, server.key))

@@ -15,7 +15,6 @@ from zeropose.discovery.containment import suppress_contained
 from zeropose.discovery.gate import fits_in_diameter
 from zeropose.discovery.nms import mask_nms
 from zeropose.geometry.camera import backproject
-from zeropose.geometry.transforms import apply_transform
 from zeropose.orientation.patch_matching import patch_scores, top_k
 from zeropose.orientation.scoring import revise_score, visibility_estimate
 from zeropose.pipeline.config import PipelineConfig
@@ -129,7 +128,7 @@ class Estimator:
                 cands.append(_Candidate(p.mask, int(n), score, int(assoc.object_template_index[i, n]), i))
                 break
         if cands and cfg.nms_stage == "discovery":
-            cands = self._suppress(cands, np.array([c.score for c in cands]), cfg)
+            cands = self._suppress(cands, [c.mask for c in cands], np.array([c.score for c in cands]), cfg)
         elif cands:
             # near-duplicates go now (cheap); parts vs wholes are settled on the revised score
             scores = np.array([c.score for c in cands])
@@ -138,11 +137,11 @@ class Estimator:
         return cands, emb, len(proposals)
 
     @staticmethod
-    def _suppress(items: list, scores: np.ndarray, cfg: PipelineConfig) -> list:
-        """Mask NMS (IoU ``nms_iou``) then part suppression, best score first."""
+    def _suppress(items: list, masks: list[np.ndarray], scores: np.ndarray, cfg: PipelineConfig) -> list:
+        """Mask NMS (IoU ``nms_iou``) then part suppression of ``items`` (one mask each), best first."""
         if not items:
             return items
-        stack = np.stack([it.mask if isinstance(it, _Candidate) else it[0].mask for it in items])
+        stack = np.stack(masks)
         keep = mask_nms(stack, scores, cfg.nms_iou)
         if cfg.suppress_parts < 1.0:
             keep = keep[suppress_contained(stack[keep], scores[keep], cfg.suppress_parts)]
@@ -237,7 +236,7 @@ class Estimator:
                 score = revise_score(disc_score, float(sp[best]), vis, cfg.weights)
                 oriented.append((c, k_idx, float(sp[best]), vis, score, disc_score))
         if oriented and masks is None and cfg.nms_stage == "revised":
-            oriented = self._suppress(oriented, np.array([o[4] for o in oriented]), cfg)
+            oriented = self._suppress(oriented, [o[0].mask for o in oriented], np.array([o[4] for o in oriented]), cfg)
         oriented.sort(key=lambda o: -o[4])
         oriented = [o for o in oriented if o[4] >= cfg.min_score][: cfg.max_instances]
         t_orient = time.perf_counter() - t1
@@ -362,8 +361,3 @@ def _dedup_poses(instances: list[Instance], by_id: dict, frac: float) -> list[In
         kept.append(inst)
     kept.sort(key=lambda i: -i.score)
     return kept
-
-
-def model_points_in_camera(pose: PoseEstimate, ts: Any) -> np.ndarray:
-    """The object's surface samples (N, 3) mm posed in the camera frame (for overlays and checks)."""
-    return apply_transform(pose.cam_from_model, ts.model_points.astype(np.float64))
