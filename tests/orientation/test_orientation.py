@@ -69,3 +69,21 @@ def test_revised_score_is_bounded_and_monotone():
     assert 0 <= a <= 1
     assert revise_score(0.6, 0.5, 0.5, w) > a and revise_score(0.5, 0.5, 0.9, w) > a
     assert revise_score(-1, -1, 0, w) == 0.0
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_indexed_patch_scores_equal_patch_scores(seed):
+    from zeropose.orientation import PatchIndex, indexed_patch_scores
+
+    rng = np.random.default_rng(seed)
+    t = _unit(rng.normal(size=(7, 32, 12))).astype(np.float32)
+    tv = rng.random((7, 32)) < 0.4
+    tv[3] = False  # a template with no valid patch keeps -1
+    q = _unit(rng.normal(size=(32, 12))).astype(np.float32)
+    qv = rng.random(32) < 0.5
+    index = PatchIndex.build(t, tv)
+    np.testing.assert_allclose(indexed_patch_scores(q, qv, index), patch_scores(q, qv, t, tv), atol=1e-6)
+    assert indexed_patch_scores(q, qv, index)[3] == -1.0
+    assert np.all(indexed_patch_scores(q, np.zeros(32, bool), index) == -1.0)
+    with pytest.raises(ValueError, match=r"\(32, 5\)"):
+        indexed_patch_scores(q[:, :5], qv, index)

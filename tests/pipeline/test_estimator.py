@@ -124,3 +124,63 @@ def test_deterministic(world, estimator):
     assert [i.object_id for i in a.instances] == [i.object_id for i in b.instances]
     for x, y in zip(a.instances, b.instances):
         assert np.array_equal(x.pose.cam_from_model, y.pose.cam_from_model)
+
+
+def test_slivers_are_too_small_to_be_instances(world):
+    from zeropose.pipeline.estimator import _max_visibility
+
+    sets, scene, truth, K = world
+    frame = Frame.create(scene.rgb, scene.depth, K, 1.0)
+    whole = scene.instance == 1
+    ys, xs = np.nonzero(whole)
+    sliver = np.zeros_like(whole)
+    sliver[ys[0], xs[0] : xs[0] + 8] = True  # an 8 px strip of the same instance
+    sliver &= whole
+    cfg = PipelineConfig()
+    assert _max_visibility(whole, frame, sets) >= cfg.min_visibility * 5
+    assert 0 < _max_visibility(sliver, frame, sets) < cfg.min_visibility
+    no_depth = Frame.create(scene.rgb, np.where(whole, 0.0, scene.depth).astype(np.float32), K, 1.0)
+    assert _max_visibility(whole, no_depth, sets) == 0.0
+
+
+class _Proposals:
+    """Proposal backend returning fixed masks (to watch what reaches the visual backend)."""
+
+    name, version = "fixed", "1"
+
+    def __init__(self, masks):
+        self.masks = masks
+
+    def propose(self, rgb, depth_mm, K):
+        from zeropose.discovery.base import Proposal
+
+        return [Proposal(m) for m in self.masks]
+
+
+def test_slivers_never_reach_embedding_or_registration(world):
+    from zeropose.visual import create_visual_backend
+
+    sets, scene, truth, K = world
+    whole = scene.instance == 1
+    ys, xs = np.nonzero(whole)
+    sliver = np.zeros_like(whole)
+    sliver[ys[0] : ys[0] + 2, xs[0] : xs[0] + 6] = True
+    sliver &= whole
+    visual = create_visual_backend("handcrafted")
+    seen = []
+
+    class Watch:
+        name, version, crop_size = visual.name, visual.version, visual.crop_size
+
+        def embed(self, crops, masks):
+            seen.append(len(crops))
+            return visual.embed(crops, masks)
+
+    est = Estimator(PipelineConfig(), visual=Watch(), proposals=_Proposals([whole, sliver]))
+    result = est.estimate(Frame.create(scene.rgb, scene.depth, K, 1.0), sets)
+    assert seen == [1]  # the sliver was not embedded
+    assert [i.object_id for i in result.instances] == [truth[0][0]]
+    off = Estimator(PipelineConfig(min_visibility=0.0), visual=Watch(), proposals=_Proposals([whole, sliver]))
+    seen.clear()
+    off.estimate(Frame.create(scene.rgb, scene.depth, K, 1.0), sets)
+    assert seen == [2]

@@ -81,3 +81,19 @@ def test_voxel_downsample_averages_per_voxel():
     pts = np.array([[0.1, 0.1, 0.1], [0.3, 0.3, 0.3], [1.5, 0.2, 0.2]])
     out = voxel_downsample(pts, 1.0)
     np.testing.assert_allclose(out, [[0.2, 0.2, 0.2], [1.5, 0.2, 0.2]])
+
+
+def test_normals_are_plane_normals_and_isolated_points_get_the_cloud_plane():
+    rng = np.random.default_rng(3)
+    plane = np.c_[rng.uniform(-1, 1, (400, 2)), np.zeros(400)]
+    R = random_rotation(rng)
+    pts = plane @ R.T
+    lone = np.array([[5.0, 5.0, 5.0]]) @ R.T  # no neighbour within the radius
+    n = estimate_normals(np.vstack([pts, lone]), 0.2, 30)
+    assert n.shape == (401, 3) and np.allclose(np.linalg.norm(n, axis=1), 1.0)
+    expected = R[:, 2]
+    assert np.all(np.abs(n[:400] @ expected) > 0.999)
+    # the isolated point takes the normal of the whole cloud's best-fit plane, not a default
+    c = np.vstack([pts, lone]) - np.vstack([pts, lone]).mean(axis=0)
+    plane_normal = np.linalg.eigh(c.T @ c)[1][:, 0]
+    assert abs(float(n[400] @ plane_normal)) > 0.999

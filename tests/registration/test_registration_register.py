@@ -149,3 +149,36 @@ def test_errors(obj, config, octant_candidates):
         register(sc, [], obj.radius, config)
     with pytest.raises(ValueError, match="fine_voxel"):
         RegistrationConfig(fine_voxel=0.5, coarse_voxel=0.1)
+
+
+def test_prepared_scene_gives_the_same_result(obj, config, octant_candidates):
+    from zeropose.registration import prepare_scene
+
+    _, embs = octant_candidates
+    gt = _gt_pose(obj, 2, 21)
+    sc = scene_points(obj, gt, 2500, seed=21, noise_mm=0.5)
+    prepared = prepare_scene(sc, obj.radius, config)
+    a = register(sc, embs[:4], obj.radius, config)
+    b = register(prepared, embs[:4], obj.radius, config)
+    c = register(prepared, embs[4:], obj.radius, config)  # one preparation, several batches
+    np.testing.assert_array_equal(a.cam_from_model, b.cam_from_model)
+    assert a.chamfer_mm == b.chamfer_mm and c.num_scene_points == len(sc)
+    from dataclasses import replace
+
+    with pytest.raises(ValueError, match="another radius or config"):
+        register(prepared, embs[:4], obj.radius, replace(config, ransac_iterations=100))
+
+
+def test_refine_budget_covering_every_hypothesis_changes_nothing(obj, config, octant_candidates):
+    from dataclasses import replace
+
+    _, embs = octant_candidates
+    gt = _gt_pose(obj, 5, 22)
+    sc = scene_points(obj, gt, 2500, seed=22)
+    full = register(sc, embs[:5], obj.radius, replace(config, refine_budget=0))
+    big = register(sc, embs[:5], obj.radius, replace(config, refine_budget=1000))
+    np.testing.assert_array_equal(full.cam_from_model, big.cam_from_model)
+    # a tight budget still recovers a clean view: the right hypotheses overlap the scene most
+    tight = register(sc, embs[:5], obj.radius, replace(config, refine_budget=2))
+    rot, trans = pose_errors(tight.cam_from_model, gt)
+    assert rot < 2.0 and trans < 2.0, (rot, trans)

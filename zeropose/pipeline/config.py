@@ -35,8 +35,14 @@ class PipelineConfig:
       quality_weight blends it into the final score: score x (1 - w + w x quality).
     max_misses_per_object: after this many rejected instances in a row for one object, its
       remaining (lower-scored) proposals are not registered (bounds the time per frame).
+    min_visibility: beyond the paper, a proposal whose mask covers less than this fraction of
+      the area the object would cover at its depth is dropped: before embedding when it is
+      too small for the smallest template silhouette of every prompted object, after
+      orientation when too small for each of its top-k templates (a sliver cannot support a
+      pose; BOP scores instances visible >= 10%). Proposals without depth go at once.
     verify_flips: beyond the paper, also try the pose turned 180 degrees about each model axis
-      (ICP-refined) and keep whichever explains depth (+ ``colour_weight`` x colour) best.
+      (ICP-refined) and keep whichever explains depth (+ ``colour_weight`` x colour) best;
+      ``verify_points`` scene points (a seeded subsample) are used by that ICP.
     """
 
     visual_backend: str = "handcrafted"
@@ -66,7 +72,9 @@ class PipelineConfig:
     max_misses_per_object: int = 6
     verify_flips: bool = True
     colour_weight: float = 0.5
+    verify_points: int = 500
     min_score: float = 0.0
+    min_visibility: float = 0.05
     registration: RegistrationConfig = field(default_factory=RegistrationConfig)
     seed: int = 0
 

@@ -15,16 +15,16 @@ from zeropose.discovery.containment import suppress_contained
 from zeropose.discovery.gate import fits_in_diameter
 from zeropose.discovery.nms import mask_nms
 from zeropose.geometry.camera import backproject
-from zeropose.orientation.patch_matching import patch_scores, top_k
+from zeropose.orientation.patch_matching import PatchIndex, indexed_patch_scores, top_k
 from zeropose.orientation.scoring import revise_score, visibility_estimate
 from zeropose.pipeline.config import PipelineConfig
-from zeropose.pipeline.fit import depth_fit, silhouette_support
+from zeropose.pipeline.fit import depth_fit, pose_model, silhouette_support
 from zeropose.pipeline.verify import verify_pose
 from zeropose.pipeline.frame import Frame
 from zeropose.pipeline.results import FrameResult, Instance, PoseEstimate, StageTimings
 from zeropose.registration.embedding import compute_geometric_embedding
 from zeropose.registration.errors import RegistrationError
-from zeropose.registration.register import register
+from zeropose.registration.register import prepare_scene, register
 from zeropose.render.crop import crop_square
 
 
@@ -54,8 +54,9 @@ class Estimator:
     """Discovery -> Orientation -> Registration with warm backends.
 
     ``estimate`` is thread-safe when the backends' ``propose`` / ``embed`` are (the built-in
-    ones are: they keep no per-call state); the estimator itself only caches whole-model
-    embeddings for the no-viewpoint-filtering ablation, under a lock.
+    ones are: they keep no per-call state); the estimator itself only caches per template set
+    (packed template patches, whole-model embeddings for the no-viewpoint-filtering
+    ablation), under a lock.
     """
 
     def __init__(self, config: PipelineConfig | None = None, *, visual: Any = None, proposals: Any = None) -> None:
@@ -71,6 +72,7 @@ class Estimator:
         self.visual_backend = visual
         self.proposal_backend = proposals
         self._full_cache: dict[tuple, Any] = {}
+        self._patch_cache: dict[int, tuple[Any, PatchIndex]] = {}
         self._lock = threading.Lock()
 
     @property
@@ -106,6 +108,8 @@ class Estimator:
         proposals: list[Proposal] = self.proposal_backend.propose(frame.rgb, frame.depth_mm, frame.K)
         proposals = proposals[: cfg.max_proposals]
         timing["proposals"] = time.perf_counter() - t0
+        if cfg.min_visibility > 0:
+            proposals = [p for p in proposals if _max_visibility(p.mask, frame, sets) >= cfg.min_visibility]
         if not proposals:
             timing["embedding"] = 0.0
             return [], None, 0
@@ -146,6 +150,19 @@ class Estimator:
         if cfg.suppress_parts < 1.0:
             keep = keep[suppress_contained(stack[keep], scores[keep], cfg.suppress_parts)]
         return [items[k] for k in keep]
+
+    def _patch_index(self, ts: Any) -> PatchIndex:
+        """The object's packed valid template patches (built once per template set)."""
+        with self._lock:
+            hit = self._patch_cache.get(id(ts))
+        if hit is not None and hit[0] is ts:
+            return hit[1]
+        index = PatchIndex.build(ts.patch_emb, ts.patch_valid)
+        with self._lock:
+            if len(self._patch_cache) > 256:
+                self._patch_cache.clear()
+            self._patch_cache[id(ts)] = (ts, index)
+        return index
 
     def _full_model_embedding(self, ts: Any, cfg: PipelineConfig):
         key = (ts.object_id, id(ts), cfg.registration)
@@ -220,19 +237,28 @@ class Estimator:
                 emb_idx = list(range(len(cands)))
             for c, ei in zip(cands, emb_idx):
                 ts = sets[c.object_pos]
-                sp = patch_scores(emb.patches[ei], emb.patch_valid[ei], ts.patch_emb, ts.patch_valid)
+                area, depth = _mask_depth(c.mask, frame.depth_mm)
+
+                def visibility(t: np.ndarray) -> np.ndarray:
+                    if depth <= 0:
+                        return np.zeros(len(t))
+                    return np.array([visibility_estimate(area, depth, float(frame.intrinsics.fx), float(ts.mask_area[k]),
+                                                         float(np.linalg.norm(ts.cam_from_model[k][:3, 3])), float(ts.K[0, 0]),
+                                                         ts.radius) for k in t])
+
+                # a sliver too small for even the smallest view of the object is not scored on
+                gate = masks is None and cfg.min_visibility > 0 and depth > 0
+                if gate and visibility(np.array([int(np.argmin(ts.mask_area))]))[0] < cfg.min_visibility:
+                    continue
+                sp = indexed_patch_scores(emb.patches[ei], emb.patch_valid[ei], self._patch_index(ts))
                 k_idx = top_k(sp, len(sp))  # full ranking; the first top_k are the candidates
                 best = int(k_idx[0])
                 disc_score = c.score if masks is None else float(np.dot(emb.image[ei], ts.image_emb[best]))
-                obs = frame.depth_mm[c.mask]
-                obs = obs[obs > 0]
-                vis = 0.0
-                if len(obs):
-                    vis = visibility_estimate(
-                        float(c.mask.sum()), float(np.median(obs)), float(frame.intrinsics.fx),
-                        float(ts.mask_area[best]), float(np.linalg.norm(ts.cam_from_model[best][:3, 3])),
-                        float(ts.K[0, 0]), ts.radius,
-                    )
+                vis_k = visibility(k_idx[: cfg.top_k])
+                vis = float(vis_k[0])
+                # the most lenient of the candidate viewpoints decides whether it is too small
+                if gate and vis_k.max() < cfg.min_visibility:
+                    continue
                 score = revise_score(disc_score, float(sp[best]), vis, cfg.weights)
                 oriented.append((c, k_idx, float(sp[best]), vis, score, disc_score))
         if oriented and masks is None and cfg.nms_stage == "revised":
@@ -299,11 +325,15 @@ class Estimator:
             res, chosen = None, int(k_idx[0])
             good = cfg.good_chamfer_voxels * cfg.registration.fine_voxel * (ts.radius if cfg.registration.normalize else 1.0)
             budget = max(cfg.top_k, min(cfg.max_candidates, len(k_idx)))
+            try:
+                scene = prepare_scene(pts, ts.radius, cfg.registration)  # shared by every batch
+            except RegistrationError:
+                return None
             for start in range(0, budget, cfg.top_k):
                 batch = [int(k) for k in k_idx[start : min(start + cfg.top_k, budget)]]
                 priors = self._priors(pts, ts, batch) if cfg.orientation_prior else None
                 try:
-                    r = register(pts, [ts.geometric[k] for k in batch], ts.radius, cfg.registration, initial_cam_from_model=priors)
+                    r = register(scene, [ts.geometric[k] for k in batch], ts.radius, cfg.registration, initial_cam_from_model=priors)
                 except RegistrationError:
                     break
                 if res is None or r.chamfer_mm < res.chamfer_mm:
@@ -316,12 +346,13 @@ class Estimator:
         T = res.cam_from_model
         if cfg.verify_flips:
             inliers = pts[res.inlier_mask] if len(res.inlier_mask) == len(pts) else pts
-            hyp = verify_pose(T, _subsample(inliers, 1500, cfg.seed), ts.model_points, ts.model_colors if ts.has_colors else None,
+            hyp = verify_pose(T, _subsample(inliers, cfg.verify_points, cfg.seed), ts.model_points, ts.model_colors if ts.has_colors else None,
                               ts.info.center, frame.rgb, frame.depth_mm, frame.K, tol, cfg.colour_weight)
-            T, fit = hyp.cam_from_model, hyp.depth_fit
+            T, fit, posed = hyp.cam_from_model, hyp.depth_fit, hyp.posed
         else:
-            fit = depth_fit(T, ts.model_points, frame.depth_mm, frame.K, tol)
-        support, coverage = silhouette_support(T, ts.model_points, frame.depth_mm, frame.K, tol, mask=c.mask)
+            posed = pose_model(T, ts.model_points, (frame.depth_mm.shape[1], frame.depth_mm.shape[0]), frame.K, tol)
+            fit = depth_fit(T, ts.model_points, frame.depth_mm, frame.K, tol, posed=posed)
+        support, coverage = silhouette_support(T, ts.model_points, frame.depth_mm, frame.K, tol, mask=c.mask, posed=posed)
         return PoseEstimate(
             cam_from_model=T,
             depth_fit=fit,
@@ -332,6 +363,32 @@ class Estimator:
             template_index=chosen,
             viewpoint_candidates=tuple(int(k) for k in k_idx[: cfg.top_k]),
         )
+
+
+def _mask_depth(mask: np.ndarray, depth_mm: np.ndarray) -> tuple[float, float]:
+    """(area px, median observed depth mm, 0 when none) of a mask (H, W) bool, read in its box."""
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if len(rows) == 0:
+        return 0.0, 0.0
+    win = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
+    m = mask[win]
+    d = depth_mm[win][m]
+    d = d[d > 0]
+    return float(m.sum()), float(np.median(d)) if len(d) else 0.0
+
+
+def _max_visibility(mask: np.ndarray, frame: Frame, sets: Sequence[Any]) -> float:
+    """The most lenient visibility estimate of a mask (H, W) bool: against the smallest template
+    silhouette of any prompted object (0 when the mask has no depth)."""
+    area, depth = _mask_depth(mask, frame.depth_mm)
+    if depth <= 0:
+        return 0.0
+    best = 0.0
+    for ts in sets:
+        k = int(np.argmin(ts.mask_area))
+        best = max(best, visibility_estimate(area, depth, float(frame.intrinsics.fx), float(ts.mask_area[k]),
+                                             float(np.linalg.norm(ts.cam_from_model[k][:3, 3])), float(ts.K[0, 0]), ts.radius))
+    return best
 
 
 def _dedup_poses(instances: list[Instance], by_id: dict, frac: float) -> list[Instance]:

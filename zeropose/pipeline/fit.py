@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from zeropose.geometry.camera import project
@@ -44,24 +46,59 @@ def visible_points(points_cam: np.ndarray, K: np.ndarray, size: tuple[int, int],
     return vis, uv
 
 
+@dataclass(frozen=True, eq=False)
+class PosedModel:
+    """Model points posed in the camera and z-buffered once, shared by the fit measures.
+
+    points_cam (N, 3) float64 mm; visible (N,) bool (in the image, not self-occluded);
+    pixels (N, 2) int64 (u, v; -1 behind the camera). Made by :func:`pose_model`.
+    """
+
+    cam_from_model: np.ndarray
+    points_cam: np.ndarray
+    visible: np.ndarray
+    pixels: np.ndarray
+
+
+def pose_model(cam_from_model: np.ndarray, model_points: np.ndarray, size: tuple[int, int], K: np.ndarray, tol_mm: float) -> PosedModel:
+    """Pose model_points (N, 3) float mm by cam_from_model (4, 4) and z-buffer them in an
+    image of ``size`` (W, H) px with intrinsics K (3, 3)."""
+    T = check_shape("cam_from_model", cam_from_model, (4, 4))
+    pts = apply_transform(T, np.asarray(model_points, dtype=np.float64))
+    vis, uv = visible_points(pts, K, size, tol_mm)
+    return PosedModel(np.asarray(T, np.float64), pts, vis, uv)
+
+
+def _posed(posed: PosedModel | None, cam_from_model, model_points, depth: np.ndarray, K, tol_mm) -> PosedModel:
+    if posed is not None:
+        if posed.points_cam.shape != (len(model_points), 3):
+            raise ValueError(f"posed holds {posed.points_cam.shape[0]} points, model_points has {len(model_points)}")
+        if not np.array_equal(posed.cam_from_model, np.asarray(cam_from_model, np.float64)):
+            raise ValueError("posed was made at another cam_from_model than the one given")
+        return posed
+    return pose_model(cam_from_model, model_points, (depth.shape[1], depth.shape[0]), K, tol_mm)
+
+
 def depth_fit(
     cam_from_model: np.ndarray,
     model_points: np.ndarray,
     depth_mm: np.ndarray,
     K: np.ndarray,
     tol_mm: float,
+    *,
+    posed: PosedModel | None = None,
 ) -> float:
     """Fraction (0..1) of the model's visible points at the pose whose observed depth agrees.
 
     cam_from_model (4, 4); model_points (N, 3) float32 mm; depth_mm (H, W) float32 (0 =
     missing); points with missing observed depth, or hidden behind something closer than
     the model (occlusion), are left out of the fraction. 0 when nothing can be judged.
+    ``posed``: the same pose already made by :func:`pose_model` (saves the z-buffer).
     """
     check_shape("cam_from_model", cam_from_model, (4, 4))
     depth = check_shape("depth_mm", depth_mm, (None, None))
-    H, W = depth.shape
-    pts = apply_transform(cam_from_model, np.asarray(model_points, dtype=np.float64))
-    vis, uv = visible_points(pts, K, (W, H), tol_mm)
+    pm = _posed(posed, cam_from_model, model_points, depth, K, tol_mm)
+    pts, vis, uv = pm.points_cam, pm.visible, pm.pixels
     if not vis.any():
         return 0.0
     z_model = pts[vis, 2]
@@ -83,6 +120,8 @@ def silhouette_support(
     tol_mm: float,
     ring_px: int = 3,
     mask: np.ndarray | None = None,
+    *,
+    posed: PosedModel | None = None,
 ) -> float | tuple[float, float]:
     """Fraction (0..1) of the posed model's outer silhouette ring where the observation shows a
     depth jump (background behind, an occluder in front, or missing depth), as a real object's
@@ -97,8 +136,8 @@ def silhouette_support(
 
     depth = check_shape("depth_mm", depth_mm, (None, None))
     H, W = depth.shape
-    pts = apply_transform(cam_from_model, np.asarray(model_points, dtype=np.float64))
-    vis, uv = visible_points(pts, K, (W, H), tol_mm)
+    pm = _posed(posed, cam_from_model, model_points, depth, K, tol_mm)
+    pts, vis, uv = pm.points_cam, pm.visible, pm.pixels
     if vis.sum() < 10:
         return (0.0, 0.0) if mask is not None else 0.0
     u, v, z = uv[vis, 0], uv[vis, 1], pts[vis, 2]

@@ -15,8 +15,8 @@ import numpy as np
 
 from zeropose.geometry.camera import project
 from zeropose.geometry.checks import check_shape
-from zeropose.geometry.transforms import apply_transform, invert_transform
-from zeropose.pipeline.fit import depth_fit, visible_points
+from zeropose.geometry.transforms import invert_transform
+from zeropose.pipeline.fit import PosedModel, depth_fit, pose_model
 
 
 @dataclass(frozen=True)
@@ -25,6 +25,7 @@ class Hypothesis:
     depth_fit: float
     colour: float  # -1..1 agreement of model and observed colours (0 when unknown)
     quality: float
+    posed: PosedModel | None = None  # the model z-buffered at this pose (reusable by other fit measures)
 
 
 def flips_about_center(center: np.ndarray) -> list[np.ndarray]:
@@ -43,15 +44,16 @@ def flips_about_center(center: np.ndarray) -> list[np.ndarray]:
 
 def colour_agreement(
     cam_from_model: np.ndarray, model_points: np.ndarray, model_colors: np.ndarray, rgb: np.ndarray, depth_mm: np.ndarray,
-    K: np.ndarray, tol_mm: float,
+    K: np.ndarray, tol_mm: float, *, posed: PosedModel | None = None,
 ) -> float:
     """Correlation (-1..1) of model colours (N, 3) uint8 and observed colours at the visible,
     depth-agreeing points, per channel after removing each side's mean (robust to lighting
-    gain and offset); 0 when fewer than 20 points can be compared or colours are flat."""
+    gain and offset); 0 when fewer than 20 points can be compared or colours are flat.
+    ``posed``: this pose already made by :func:`~zeropose.pipeline.fit.pose_model`."""
     check_shape("model_colors", model_colors, (len(model_points), 3))
     H, W = depth_mm.shape
-    pts = apply_transform(cam_from_model, np.asarray(model_points, np.float64))
-    vis, uv = visible_points(pts, K, (W, H), tol_mm)
+    pm = posed if posed is not None else pose_model(cam_from_model, model_points, (W, H), K, tol_mm)
+    pts, vis, uv = pm.points_cam, pm.visible, pm.pixels
     if vis.sum() < 20:
         return 0.0
     u, v = uv[vis, 0], uv[vis, 1]
@@ -96,12 +98,15 @@ def verify_pose(
 ) -> Hypothesis:
     """The best of the pose and its three flips (each ICP-refined), by depth fit + colour."""
 
+    H, W = depth_mm.shape
+
     def score(T: np.ndarray) -> Hypothesis:
-        fit = depth_fit(T, model_points, depth_mm, K, tol_mm)
+        pm = pose_model(T, model_points, (W, H), K, tol_mm)  # one z-buffer for both measures
+        fit = depth_fit(T, model_points, depth_mm, K, tol_mm, posed=pm)
         col = 0.0
         if model_colors is not None:
-            col = colour_agreement(T, model_points, model_colors, rgb, depth_mm, K, tol_mm)
-        return Hypothesis(T, fit, col, fit + colour_weight * col)
+            col = colour_agreement(T, model_points, model_colors, rgb, depth_mm, K, tol_mm, posed=pm)
+        return Hypothesis(T, fit, col, fit + colour_weight * col, pm)
 
     base = score(cam_from_model)
     best = base

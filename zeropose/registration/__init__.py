@@ -10,18 +10,20 @@ from zeropose.registration.config import RegistrationConfig
 from zeropose.registration.embedding import GeometricEmbedding, compute_geometric_embedding
 from zeropose.registration.errors import RegistrationError
 from zeropose.registration.meanshift import meanshift_inliers
-from zeropose.registration.register import RegistrationResult, register
+from zeropose.registration.register import PreparedScene, RegistrationResult, prepare_scene, register
 from zeropose.registration.rigid import estimate_rigid_weighted
 
 __all__ = [
     "GeometricEmbedding",
     "RegistrationConfig",
     "RegistrationError",
+    "PreparedScene",
     "RegistrationResult",
     "chamfer_distance",
     "compute_geometric_embedding",
     "estimate_rigid_weighted",
     "global_registration_baseline",
     "meanshift_inliers",
+    "prepare_scene",
     "register",
 ]

@@ -35,7 +35,7 @@ class RegistrationConfig:
     density_min_fraction: float = 0.1  # keep points with >= fraction * median neighbour count
     # --- coarse: FPFH correspondences + RANSAC ---
     feature_matches: int = 1  # each point's k nearest FPFH neighbours (both ways) are matches
-    ransac_iterations: int = 1000  # 0 disables RANSAC (only the orientation priors are tried)
+    ransac_iterations: int = 512  # 0 disables RANSAC (only the orientation priors are tried)
     ransac_confidence: float = 0.999  # early stop; only with ransac_score="correspondences"
     ransac_distance_factor: float = 1.5  # inlier threshold = factor * coarse_voxel
     ransac_edge_ratio: float = 0.9  # edge-length similarity needed for a minimal sample
@@ -44,6 +44,8 @@ class RegistrationConfig:
     ransac_probe_points: int = 200  # candidate points posed to measure a sample's overlap
     ransac_alternatives: int = 15  # runner-up RANSAC hypotheses re-ranked by geometric overlap
     hypotheses_per_candidate: int = 2  # best-overlap RANSAC hypotheses refined per candidate
+    refine_budget: int = 4  # at most this many hypotheses (all candidates together, best scene
+    # overlap first) go through fine matching; 0 = all of them
     # --- fine: feature-weighted matching around the coarse pose ---
     fine_iterations: int = 6
     fine_radius_factor: float = 2.0  # first search radius = factor * coarse_voxel, then halved

@@ -44,33 +44,30 @@ def subsample_indices(n: int, max_points: int, seed: int) -> np.ndarray:
 def estimate_normals(points: np.ndarray, radius: float, max_nn: int) -> np.ndarray:
     """Unit normals (N, 3) float64 by PCA of up to ``max_nn`` neighbours within ``radius``.
 
-    ``points`` (N, 3) float. Points with fewer than 3 neighbours get the normal of the whole
-    cloud's best-fit plane. The sign is arbitrary; see :func:`orient_normals_towards`.
+    ``points`` (N, 3) float. open3d's estimator (multi-threaded C++, each point on its own, so
+    deterministic); points with fewer than 3 neighbours get the normal of the whole cloud's
+    best-fit plane. The sign is arbitrary; see :func:`orient_normals_towards`.
     """
     pts = check_shape("points", points, (None, 3)).astype(np.float64)
     n = len(pts)
     if n == 0:
         return np.zeros((0, 3))
-    k = int(min(max_nn, n))
-    tree = cKDTree(pts)
-    dist, idx = tree.query(pts, k=k, distance_upper_bound=radius)
-    dist = dist.reshape(n, k)
-    idx = idx.reshape(n, k)
-    valid = np.isfinite(dist)
-    idx = np.where(valid, idx, 0)
-    w = valid.astype(np.float64)
-    cnt = w.sum(axis=1)
-    nb = pts[idx]  # (N, k, 3)
-    mean = (nb * w[..., None]).sum(axis=1) / cnt[:, None]
-    d = (nb - mean[:, None, :]) * w[..., None]
-    cov = np.einsum("nki,nkj->nij", d, d)
-    _, vecs = np.linalg.eigh(cov)
-    normals = vecs[:, :, 0]
-    few = cnt < 3
-    if np.any(few):
-        c = pts - pts.mean(axis=0)
-        _, gv = np.linalg.eigh(c.T @ c)
-        normals[few] = gv[:, 0]
+    from zeropose.registration._open3d import require_open3d
+
+    o3d = require_open3d()
+    pcd = o3d.geometry.PointCloud()
+    pcd.points = o3d.utility.Vector3dVector(np.ascontiguousarray(pts))
+    pcd.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=float(radius), max_nn=int(max_nn)))
+    normals = np.asarray(pcd.normals, dtype=np.float64).copy()
+    # open3d leaves (0, 0, 1) where fewer than 3 neighbours were found: find those points
+    suspect = np.flatnonzero((normals[:, 0] == 0.0) & (normals[:, 1] == 0.0))
+    if len(suspect):
+        counts = cKDTree(pts).query_ball_point(pts[suspect], r=radius, return_length=True)
+        few = suspect[np.asarray(counts) < 3]  # the point itself counts, as in open3d's search
+        if len(few):
+            c = pts - pts.mean(axis=0)
+            _, gv = np.linalg.eigh(c.T @ c)
+            normals[few] = gv[:, 0]
     return normals / np.linalg.norm(normals, axis=1, keepdims=True)
 
 

@@ -139,25 +139,37 @@ def _centred(prior: np.ndarray, c: GeometricEmbedding, scene_centroid: np.ndarra
     return T
 
 
-def register(
-    scene_points_cam_mm: np.ndarray,
-    candidates: Sequence[GeometricEmbedding],
-    radius: float,
-    config: RegistrationConfig | None = None,
-    *,
-    initial_cam_from_model: Sequence[np.ndarray | None] | None = None,
-) -> RegistrationResult:
-    """Register scene points to the best of k viewpoint-filtered candidate clouds.
+def _scene_overlap(scene_pts: np.ndarray, scene_from_model: np.ndarray, tree: cKDTree, thr: float) -> float:
+    """Mean over scene points (S, 3) of ``max(0, 1 - d^2 / thr^2)``, d the distance to the
+    candidate cloud (``tree``, model frame) posed by ``scene_from_model`` (4, 4)."""
+    inv = invert_transform(scene_from_model)
+    d, _ = tree.query(scene_pts @ inv[:3, :3].T + inv[:3, 3], k=1, distance_upper_bound=thr)
+    return float(np.where(np.isfinite(d), 1.0 - (d / thr) ** 2, 0.0).mean())
 
-    ``scene_points_cam_mm`` (N, 3) float32: the instance's masked depth lifted to the camera
-    frame, mm. ``candidates``: k embeddings from :func:`compute_geometric_embedding` with the
-    same ``radius`` (r_O, mm) and config. ``initial_cam_from_model``: optional k entries, each
-    None or a (4, 4) float guess (t in mm), e.g. the template's rotation with a translation from
-    the scene centroid; it is tried as given and with centroids aligned, as extra hypotheses
-    for that candidate. Deterministic for a given ``config.seed``. Raises
-    :class:`RegistrationError` when fewer than ``config.min_scene_points`` points (in total, or
-    after outlier removal) remain or no candidate yields a hypothesis; ``ValueError`` on bad
-    shapes or candidates embedded with another radius or config.
+
+@dataclass(frozen=True, eq=False)
+class PreparedScene:
+    """An instance's scene points made ready for :func:`register` against one object (radius):
+    outliers removed, scaled, embedded. Prepare once, register against several candidate
+    batches (:func:`prepare_scene`).
+
+    ``inlier_mask`` (N,) bool over the input points; ``scale`` = 1 / r_O (or 1);
+    ``embedding`` the scaled scene embedding; ``radius`` r_O in mm.
+    """
+
+    inlier_mask: np.ndarray
+    num_points: int
+    scale: float
+    radius: float
+    embedding: GeometricEmbedding
+    config: RegistrationConfig
+
+
+def prepare_scene(scene_points_cam_mm: np.ndarray, radius: float, config: RegistrationConfig | None = None) -> PreparedScene:
+    """Outlier removal and embedding of an instance's points (N, 3) float mm for object radius r_O (mm).
+
+    Raises :class:`RegistrationError` when fewer than ``config.min_scene_points`` points (in
+    total, or after outlier removal) remain or the voxelised scene is too small.
     """
     config = config or RegistrationConfig()
     pts = check_shape("scene_points_cam_mm", scene_points_cam_mm, (None, 3))
@@ -166,9 +178,6 @@ def register(
     if n < config.min_scene_points:
         raise RegistrationError(f"too few scene points: {n} < {config.min_scene_points}")
     scale = embedding_scale(radius, config)
-    _check_candidates(candidates, scale, config)
-    priors = _check_priors(initial_cam_from_model, len(candidates), scale)
-
     S = pts.astype(np.float64) * scale
     mask = _scene_inliers(S, config)
     num_inliers = int(mask.sum())
@@ -181,6 +190,41 @@ def register(
     if scene.num_coarse < 3 or scene.num_fine < 3:
         raise RegistrationError(
             f"scene too small after voxelisation: {scene.num_coarse} coarse, {scene.num_fine} fine points")
+    return PreparedScene(mask, n, scale, float(radius), scene, config)
+
+
+def register(
+    scene_points_cam_mm: np.ndarray | PreparedScene,
+    candidates: Sequence[GeometricEmbedding],
+    radius: float,
+    config: RegistrationConfig | None = None,
+    *,
+    initial_cam_from_model: Sequence[np.ndarray | None] | None = None,
+) -> RegistrationResult:
+    """Register scene points to the best of k viewpoint-filtered candidate clouds.
+
+    ``scene_points_cam_mm`` (N, 3) float32: the instance's masked depth lifted to the camera
+    frame, mm; or a :class:`PreparedScene` of them (made with the same radius and config).
+    ``candidates``: k embeddings from :func:`compute_geometric_embedding` with the
+    same ``radius`` (r_O, mm) and config. ``initial_cam_from_model``: optional k entries, each
+    None or a (4, 4) float guess (t in mm), e.g. the template's rotation with a translation from
+    the scene centroid; it is tried as given and with centroids aligned, as extra hypotheses
+    for that candidate. Deterministic for a given ``config.seed``. Raises
+    :class:`RegistrationError` when fewer than ``config.min_scene_points`` points (in total, or
+    after outlier removal) remain or no candidate yields a hypothesis; ``ValueError`` on bad
+    shapes or candidates embedded with another radius or config.
+    """
+    config = config or RegistrationConfig()
+    _check_candidates(candidates, embedding_scale(radius, config), config)
+    if isinstance(scene_points_cam_mm, PreparedScene):
+        prepared = scene_points_cam_mm
+        if prepared.config != config or not np.isclose(prepared.radius, radius, rtol=1e-6):
+            raise ValueError("the PreparedScene was made with another radius or config than this register call")
+    else:
+        prepared = prepare_scene(scene_points_cam_mm, radius, config)
+    scale, mask, scene = prepared.scale, prepared.inlier_mask, prepared.embedding
+    num_inliers, n = int(mask.sum()), prepared.num_points
+    priors = _check_priors(initial_cam_from_model, len(candidates), scale)
 
     thr = config.ransac_distance_factor * config.coarse_voxel
     r0 = config.fine_radius_factor * config.coarse_voxel
@@ -196,23 +240,29 @@ def register(
     best_T: list[np.ndarray | None] = [None] * k
     best_src = [""] * k
     trees: list[cKDTree | None] = [None] * k
+    pending: list[tuple[int, str, np.ndarray]] = []  # (candidate, source, scene_from_model)
     for i, c in enumerate(candidates):
         if c.num_coarse < 3 or c.num_fine < 3:
             continue
         hyps = [("ransac", T) for T in _ransac_hypotheses(c, scene, field, thr, i, config)]
         if priors[i] is not None:
             hyps += [("prior", priors[i]), ("prior_centred", _centred(priors[i], c, scene_fine.mean(axis=0)))]
-        if not hyps:
-            continue
-        tree = trees[i] = cKDTree(c.fine_points.astype(np.float64))
-        for name, scene_from_model in hyps:
-            res = icp(hyp_pts, c.fine_points, invert_transform(scene_from_model), fine_cuts,
-                      target_tree=tree, source_features=hyp_feat, target_features=c.fine_fpfh,
-                      feature_sigma=config.fine_feature_sigma, k=config.fine_neighbours)
-            T_ms = res.target_from_source
-            ch = float(nearest_distances(hyp_pts @ T_ms[:3, :3].T + T_ms[:3, 3], tree).mean())
-            if ch < per_cand[i]:
-                per_cand[i], best_T[i], best_src[i] = ch, T_ms, name
+        if hyps:
+            trees[i] = cKDTree(c.fine_points.astype(np.float64))
+            pending += [(i, name, T) for name, T in hyps]
+    if config.refine_budget and len(pending) > config.refine_budget:
+        overlap = [_scene_overlap(hyp_pts, T, trees[i], thr) for i, _, T in pending]
+        order = np.argsort(-np.asarray(overlap), kind="stable")[: config.refine_budget]
+        pending = [pending[j] for j in sorted(order)]
+    for i, name, scene_from_model in pending:
+        c, tree = candidates[i], trees[i]
+        res = icp(hyp_pts, c.fine_points, invert_transform(scene_from_model), fine_cuts,
+                  target_tree=tree, source_features=hyp_feat, target_features=c.fine_fpfh,
+                  feature_sigma=config.fine_feature_sigma, k=config.fine_neighbours)
+        T_ms = res.target_from_source
+        ch = float(nearest_distances(hyp_pts @ T_ms[:3, :3].T + T_ms[:3, 3], tree).mean())
+        if ch < per_cand[i]:
+            per_cand[i], best_T[i], best_src[i] = ch, T_ms, name
     best = int(np.argmin(per_cand))
     if not np.isfinite(per_cand[best]):
         raise RegistrationError("no candidate produced a pose hypothesis")

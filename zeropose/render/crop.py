@@ -37,11 +37,11 @@ def crop_square(
 ) -> Crop:
     """Crop ``rgb`` (H, W, 3) uint8 around ``mask`` (H, W) bool and resize to (size, size)."""
     rgb = check_shape("rgb", rgb, (None, None, 3))
-    mask = check_shape("mask", mask, rgb.shape[:2]).astype(bool)
-    ys, xs = np.nonzero(mask)
-    if len(xs) == 0:
+    mask = check_shape("mask", mask, rgb.shape[:2]).astype(bool, copy=False)
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if len(rows) == 0:
         raise ValueError("crop_square: mask is empty")
-    x_min, x_max, y_min, y_max = xs.min(), xs.max() + 1, ys.min(), ys.max() + 1
+    x_min, x_max, y_min, y_max = int(cols[0]), int(cols[-1]) + 1, int(rows[0]), int(rows[-1]) + 1
     side = float(max(x_max - x_min, y_max - y_min)) * (1.0 + margin)
     side = max(side, 2.0)
     cx, cy = (x_min + x_max) / 2.0, (y_min + y_max) / 2.0

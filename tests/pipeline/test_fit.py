@@ -1,0 +1,55 @@
+"""Fit measures: one shared z-buffer (PosedModel) gives the same figures as computing each alone."""
+
+import numpy as np
+import pytest
+
+from zeropose.geometry import random_rotation
+from zeropose.pipeline.fit import depth_fit, pose_model, silhouette_support
+from zeropose.pipeline.verify import colour_agreement
+
+K = np.array([[600.0, 0, 320], [0, 600.0, 240], [0, 0, 1]])
+
+
+def _sphere_scene(seed: int):
+    """A sampled sphere (r 50 mm) posed at ~500 mm and the exact depth image it would give."""
+    rng = np.random.default_rng(seed)
+    v = rng.normal(size=(3000, 3))
+    pts = (50.0 * v / np.linalg.norm(v, axis=1, keepdims=True)).astype(np.float32)
+    T = np.eye(4)
+    T[:3, :3] = random_rotation(rng)
+    T[:3, 3] = [rng.uniform(-40, 40), rng.uniform(-40, 40), 500.0]
+    H, W = 480, 640
+    vv, uu = np.mgrid[0:H, 0:W]
+    x, y = (uu - K[0, 2]) / K[0, 0], (vv - K[1, 2]) / K[1, 1]
+    c = T[:3, 3]
+    # ray-sphere intersection: |s d - c| = 50, d = (x, y, 1)
+    a, b, cc = x**2 + y**2 + 1, -2 * (x * c[0] + y * c[1] + c[2]), c @ c - 50.0**2
+    disc = b**2 - 4 * a * cc
+    depth = np.where(disc > 0, (-b - np.sqrt(np.maximum(disc, 0))) / (2 * a), 0.0).astype(np.float32)
+    return pts, T, depth
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_shared_projection_gives_identical_measures(seed):
+    pts, T, depth = _sphere_scene(seed)
+    posed = pose_model(T, pts, (640, 480), K, 5.0)
+    assert depth_fit(T, pts, depth, K, 5.0) == depth_fit(T, pts, depth, K, 5.0, posed=posed) > 0.9
+    mask = depth > 0
+    assert silhouette_support(T, pts, depth, K, 5.0, mask=mask) == silhouette_support(T, pts, depth, K, 5.0, mask=mask, posed=posed)
+    rgb = np.zeros((480, 640, 3), np.uint8)
+    rgb[..., 0] = np.clip(depth - 440, 0, 255).astype(np.uint8)  # colour follows depth
+    colours = np.zeros((len(pts), 3), np.uint8)
+    colours[:, 0] = np.clip(pts @ T[2, :3] + T[2, 3] - 440, 0, 255).astype(np.uint8)
+    a = colour_agreement(T, pts, colours, rgb, depth, K, 5.0)
+    assert a == colour_agreement(T, pts, colours, rgb, depth, K, 5.0, posed=posed) > 0.9
+
+
+def test_posed_model_of_another_pose_is_refused():
+    pts, T, depth = _sphere_scene(2)
+    posed = pose_model(T, pts, (640, 480), K, 5.0)
+    T2 = T.copy()
+    T2[0, 3] += 1.0
+    with pytest.raises(ValueError, match="another cam_from_model"):
+        depth_fit(T2, pts, depth, K, 5.0, posed=posed)
+    with pytest.raises(ValueError, match="points"):
+        depth_fit(T, pts[:10], depth, K, 5.0, posed=posed)
