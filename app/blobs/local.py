@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import datetime as dt
 import os
-import tempfile
 from pathlib import Path
 from typing import Iterator
 
 from app import faults
 from app.blobs.base import BlobKeyError, BlobNotFound, validate_blob_key
+from zeropose.onboarding.store import atomic_write_bytes
 
 _TMP_PREFIX = ".tmp-"
 
@@ -29,32 +29,16 @@ class LocalBlobStore:
         return path
 
     def put(self, key: str, data: bytes) -> None:
-        path = self._path(key)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(prefix=_TMP_PREFIX, dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                point = "blob_write" if key.startswith("templates/") else "upload_blob_write"
-                if faults.armed(point):  # test-only crash point: half the bytes on disk
-                    fh.write(data[: len(data) // 2])
-                    fh.flush()
-                    os.fsync(fh.fileno())
-                    faults.hit(point)
-                fh.write(data)
+        point = "blob_write" if key.startswith("templates/") else "upload_blob_write"
+
+        def crash_point(fh, data: bytes) -> None:
+            if faults.armed(point):  # test-only crash point: half the bytes on disk
+                fh.write(data[: len(data) // 2])
                 fh.flush()
                 os.fsync(fh.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            Path(tmp).unlink(missing_ok=True)
-            raise
-        try:  # make the rename durable
-            dfd = os.open(path.parent, os.O_RDONLY)
-            try:
-                os.fsync(dfd)
-            finally:
-                os.close(dfd)
-        except OSError:
-            pass
+                faults.hit(point)
+
+        atomic_write_bytes(self._path(key), data, tmp_prefix=_TMP_PREFIX, before_write=crash_point)
 
     def get(self, key: str) -> bytes:
         try:

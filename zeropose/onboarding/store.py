@@ -13,7 +13,9 @@ import json
 import os
 import tempfile
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
+from typing import BinaryIO
 
 import numpy as np
 
@@ -150,13 +152,28 @@ def template_set_from_bytes(data: bytes) -> TemplateSet:
         raise TemplateStoreError(f"incomplete template set blob: {exc}") from None
 
 
-def atomic_write_bytes(path: str | os.PathLike, data: bytes) -> None:
-    """Write ``data`` to ``path`` via a temp file in the same folder + fsync + rename."""
+def atomic_write_bytes(
+    path: str | os.PathLike,
+    data: bytes,
+    *,
+    tmp_prefix: str | None = None,
+    before_write: Callable[[BinaryIO, bytes], None] | None = None,
+) -> None:
+    """Write ``data`` to ``path`` via a temp file in the same folder + fsync + rename.
+
+    ``tmp_prefix``: name prefix of the temp file (default ``.<name>.``), so that a caller can
+    find leftovers of a crash. ``before_write(file, data)``: called on the open temp file just
+    before the bytes go in (a test hook: a fault injector writes part of them and dies there).
+    The temp file is removed on any error; the folder is fsynced after the rename.
+    """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    prefix = tmp_prefix if tmp_prefix is not None else f".{path.name}."
+    fd, tmp = tempfile.mkstemp(prefix=prefix, suffix=".tmp", dir=path.parent)
     try:
         with os.fdopen(fd, "wb") as f:
+            if before_write is not None:
+                before_write(f, data)
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
