@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import math
 import shutil
-import socket
 
 import numpy as np
 import pytest
@@ -29,49 +28,7 @@ MEAN = torch.tensor([0.485, 0.456, 0.406]).view(1, 3, 1, 1)
 STD = torch.tensor([0.229, 0.224, 0.225]).view(1, 3, 1, 1)
 
 
-# --------------------------------------------------------------------------- the official layout
-# Key names and shapes follow facebookresearch/dinov2 (dinov2/models/vision_transformer.py,
-# layers/block.py, layers/swiglu_ffn.py, hub/backbones.py: img_size=518, patch 14, block_chunks=0).
-
-
-def official_shapes(dim: int, depth: int, swiglu: bool = False, img_size: int = 518) -> dict[str, tuple]:
-    g = img_size // 14
-    shapes = {
-        "cls_token": (1, 1, dim),
-        "pos_embed": (1, 1 + g * g, dim),
-        "mask_token": (1, dim),
-        "patch_embed.proj.weight": (dim, 3, 14, 14),
-        "patch_embed.proj.bias": (dim,),
-    }
-    hidden = 4 * dim
-    if swiglu:  # SwiGLUFFNFused: hidden = (int(hidden * 2 / 3) + 7) // 8 * 8
-        h = (int(hidden * 2 / 3) + 7) // 8 * 8
-        mlp = {"mlp.w12.weight": (2 * h, dim), "mlp.w12.bias": (2 * h,), "mlp.w3.weight": (dim, h), "mlp.w3.bias": (dim,)}
-    else:
-        mlp = {"mlp.fc1.weight": (hidden, dim), "mlp.fc1.bias": (hidden,),
-               "mlp.fc2.weight": (dim, hidden), "mlp.fc2.bias": (dim,)}
-    for i in range(depth):
-        block = {"norm1.weight": (dim,), "norm1.bias": (dim,), "attn.qkv.weight": (3 * dim, dim),
-                 "attn.qkv.bias": (3 * dim,), "attn.proj.weight": (dim, dim), "attn.proj.bias": (dim,),
-                 "ls1.gamma": (dim,), "norm2.weight": (dim,), "norm2.bias": (dim,), **mlp, "ls2.gamma": (dim,)}
-        shapes.update({f"blocks.{i}.{k}": s for k, s in block.items()})
-    shapes.update({"norm.weight": (dim,), "norm.bias": (dim,)})
-    return shapes
-
-
-def random_official_state(dim: int, depth: int, seed: int) -> dict:
-    gen = torch.Generator().manual_seed(seed)
-    out = {}
-    for k, shape in official_shapes(dim, depth).items():
-        t = torch.randn(shape, generator=gen)
-        if k.endswith(("norm1.weight", "norm2.weight")) or k == "norm.weight" or k.endswith("gamma"):
-            t = 1.0 + 0.1 * t
-        elif k == "mask_token":
-            t = torch.zeros(shape)
-        else:
-            t = 0.02 * t
-        out[k] = t
-    return out
+from neural_checkpoints import official_shapes, random_official_state  # noqa: E402
 
 
 def official_forward(sd: dict, x: torch.Tensor, num_heads: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -127,17 +84,6 @@ def vits_emb(vits_backend, crops):
     """Embeddings of the first two crops, one batch."""
     c, m = crops
     return vits_backend.embed(c[:2], m[:2])
-
-
-@pytest.fixture(autouse=True)
-def no_network(monkeypatch):
-    """Every test here fails on any attempt to open a connection or resolve a name."""
-
-    def refuse(*args, **kwargs):
-        raise AssertionError(f"network access attempted: {args}")
-
-    monkeypatch.setattr(socket.socket, "connect", refuse)
-    monkeypatch.setattr(socket, "getaddrinfo", refuse)
 
 
 def assert_same_weights(a: DINOv2Backend, b: DINOv2Backend) -> None:

@@ -3,9 +3,6 @@ random weights and saved as ultralytics saves checkpoints, loaded and run like a
 
 from __future__ import annotations
 
-import socket
-from copy import deepcopy
-from datetime import datetime
 
 import numpy as np
 import pytest
@@ -20,45 +17,10 @@ ultralytics = pytest.importorskip("ultralytics")
 from zeropose.discovery import Proposal, ProposalBackend, create_proposal_backend  # noqa: E402
 from zeropose.discovery.fastsam import FastSAMBackend, point_grid  # noqa: E402
 from zeropose.errors import BackendLoadError  # noqa: E402
+from neural_checkpoints import build_ultralytics as build  # noqa: E402
+from neural_checkpoints import save_ultralytics_checkpoint  # noqa: E402
 
 H, W = 480, 640
-
-
-def save_ultralytics_checkpoint(model, path) -> None:
-    """The checkpoint dict ultralytics' ``Model.save`` / trainer write: a pickled fp16 module + metadata."""
-    torch.save(
-        {
-            "date": datetime(2024, 1, 1).isoformat(),
-            "version": ultralytics.__version__,
-            "license": "AGPL-3.0 License (https://ultralytics.com/license)",
-            "docs": "https://docs.ultralytics.com",
-            "epoch": -1,
-            "best_fitness": None,
-            "model": deepcopy(model).half(),
-            "ema": None,
-            "updates": None,
-            "optimizer": None,
-            "train_args": {"task": "segment" if "Segment" in type(model).__name__ else "detect", "imgsz": 640},
-        },
-        path,
-    )
-
-
-def build(cfg: str, nc: int, seed: int):
-    from ultralytics.nn.tasks import DetectionModel, SegmentationModel
-
-    torch.manual_seed(seed)
-    cls = SegmentationModel if "seg" in cfg else DetectionModel
-    return cls(cfg, nc=nc, verbose=False)
-
-
-@pytest.fixture(autouse=True)
-def no_network(monkeypatch):
-    def refuse(*args, **kwargs):
-        raise AssertionError(f"network access attempted: {args}")
-
-    monkeypatch.setattr(socket.socket, "connect", refuse)
-    monkeypatch.setattr(socket, "getaddrinfo", refuse)
 
 
 @pytest.fixture(scope="module")

@@ -9,9 +9,6 @@ result types and invariants, and that templates made by another visual backend a
 from __future__ import annotations
 
 import dataclasses
-import socket
-from copy import deepcopy
-from datetime import datetime
 
 import numpy as np
 import pytest
@@ -34,6 +31,7 @@ from zeropose.pipeline.results import PoseEstimate, StageTimings  # noqa: E402
 from zeropose.render import Renderer  # noqa: E402
 from zeropose.visual import create_visual_backend  # noqa: E402
 from zeropose.visual.dinov2 import DINOv2Backend  # noqa: E402
+from neural_checkpoints import build_ultralytics, random_official_state, save_ultralytics_checkpoint  # noqa: E402
 
 W, H = 320, 240
 K = np.array([[300.0, 0.0, 159.5], [0.0, 300.0, 119.5], [0.0, 0.0, 1.0]])
@@ -43,45 +41,6 @@ RUN_ALL = dict(score_threshold=-1.0, gate_3d=False, max_proposals=4, max_instanc
 
 
 # --------------------------------------------------------------------------- checkpoints
-
-
-def official_dinov2_vits14_state(seed: int) -> dict:
-    """A random ViT-S/14 state dict in facebookresearch/dinov2's key layout (518 px: 37 x 37 positions)."""
-    dim, depth, g = 384, 12, 37
-    shapes = {"cls_token": (1, 1, dim), "pos_embed": (1, 1 + g * g, dim), "mask_token": (1, dim),
-              "patch_embed.proj.weight": (dim, 3, 14, 14), "patch_embed.proj.bias": (dim,),
-              "norm.weight": (dim,), "norm.bias": (dim,)}
-    block = {"norm1.weight": (dim,), "norm1.bias": (dim,), "attn.qkv.weight": (3 * dim, dim),
-             "attn.qkv.bias": (3 * dim,), "attn.proj.weight": (dim, dim), "attn.proj.bias": (dim,),
-             "ls1.gamma": (dim,), "norm2.weight": (dim,), "norm2.bias": (dim,),
-             "mlp.fc1.weight": (4 * dim, dim), "mlp.fc1.bias": (4 * dim,),
-             "mlp.fc2.weight": (dim, 4 * dim), "mlp.fc2.bias": (dim,), "ls2.gamma": (dim,)}
-    for i in range(depth):
-        shapes.update({f"blocks.{i}.{k}": s for k, s in block.items()})
-    gen = torch.Generator().manual_seed(seed)
-    out = {}
-    for k, shape in shapes.items():
-        t = torch.randn(shape, generator=gen)
-        if k.endswith(("norm1.weight", "norm2.weight", "norm.weight", "gamma")):
-            t = 1.0 + 0.1 * t
-        elif k == "mask_token":
-            t = torch.zeros(shape)
-        else:
-            t = 0.02 * t
-        out[k] = t
-    return out
-
-
-def save_fastsam_s(path, seed: int) -> None:
-    """A random FastSAM-s (YOLOv8s-seg, 1 class) saved as ultralytics saves checkpoints."""
-    from ultralytics.nn.tasks import SegmentationModel
-
-    torch.manual_seed(seed)
-    model = SegmentationModel("yolov8s-seg.yaml", nc=1, verbose=False)
-    torch.save({"date": datetime(2024, 1, 1).isoformat(), "version": ultralytics.__version__,
-                "license": "AGPL-3.0 License", "epoch": -1, "best_fitness": None,
-                "model": deepcopy(model).half(), "ema": None, "updates": None, "optimizer": None,
-                "train_args": {"task": "segment", "imgsz": 640}}, path)
 
 
 # --------------------------------------------------------------------------- scene
@@ -107,15 +66,6 @@ def resting(mesh: trimesh.Trimesh, xy, yaw_deg: float) -> np.ndarray:
     R = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
     zmin = (np.asarray(mesh.vertices) @ R.T)[:, 2].min()
     return make_transform(R, [xy[0], xy[1], -zmin])
-
-
-@pytest.fixture(autouse=True)
-def no_network(monkeypatch):
-    def refuse(*args, **kwargs):
-        raise AssertionError(f"network access attempted: {args}")
-
-    monkeypatch.setattr(socket.socket, "connect", refuse)
-    monkeypatch.setattr(socket, "getaddrinfo", refuse)
 
 
 @pytest.fixture(scope="module")
@@ -147,14 +97,14 @@ def frame(models, renderer):
 @pytest.fixture(scope="module")
 def dinov2(tmp_path_factory):
     path = tmp_path_factory.mktemp("dinov2") / "dinov2_vits14_pretrain.pth"
-    torch.save(official_dinov2_vits14_state(seed=3), path)
+    torch.save(random_official_state(384, 12, seed=3), path)
     return DINOv2Backend(path, arch="vits14")
 
 
 @pytest.fixture(scope="module")
 def fastsam(tmp_path_factory):
     path = tmp_path_factory.mktemp("fastsam") / "FastSAM-s.pt"
-    save_fastsam_s(path, seed=1)
+    save_ultralytics_checkpoint(build_ultralytics("yolov8s-seg.yaml", nc=1, seed=1), path)
     return FastSAMBackend(path, imgsz=320, conf=0.001, min_area=64, max_det=20)
 
 

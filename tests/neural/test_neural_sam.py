@@ -3,7 +3,6 @@ path on a tiny SAM built from segment-anything's modules (the real encoder is to
 
 from __future__ import annotations
 
-import socket
 
 import numpy as np
 import pytest
@@ -22,15 +21,6 @@ from segment_anything.modeling import (  # noqa: E402
 from zeropose.discovery import Proposal  # noqa: E402
 from zeropose.discovery.sam import SAMBackend, load_sam_model  # noqa: E402
 from zeropose.errors import BackendLoadError  # noqa: E402
-
-
-@pytest.fixture(autouse=True)
-def no_network(monkeypatch):
-    def refuse(*args, **kwargs):
-        raise AssertionError(f"network access attempted: {args}")
-
-    monkeypatch.setattr(socket.socket, "connect", refuse)
-    monkeypatch.setattr(socket, "getaddrinfo", refuse)
 
 
 def tiny_sam(seed: int = 0) -> Sam:
