@@ -58,7 +58,8 @@ def _set_final(
     """Record the end of this worker's run; a no-op (False) when the job is no longer ours."""
     now = utcnow()
     with deps.sessions.begin() as s:
-        job = s.get(Job, job_id)
+        # row lock: a replica's orphan recovery cannot re-queue the job between check and write
+        job = s.get(Job, job_id, with_for_update=True)
         if job is None or job.status != JobStatus.RUNNING or job.worker != deps.worker:
             return False
         job.status, job.updated_at = job_status, now
@@ -208,7 +209,7 @@ def _execute(job_id: str, deps: JobDeps, claim: _Claim, local_cancel: LocalCance
         timings["run_s"] = round(time.perf_counter() - t0, 3)
         old_blob, committed, job_gone = None, False, False
         with deps.sessions.begin() as s:
-            job = s.get(Job, job_id)
+            job = s.get(Job, job_id, with_for_update=True)  # see _set_final
             if job is None:
                 job_gone = True  # the object was deleted meanwhile
             elif job.status == JobStatus.RUNNING and not job.cancel_requested and job.worker == deps.worker:
@@ -318,7 +319,8 @@ def recover_orphaned_jobs(deps: JobDeps, *, exclude: set[str] | frozenset[str] =
     cutoff = now - dt.timedelta(seconds=deps.settings.job_lease_s)
     requeued: list[str] = []
     with deps.sessions.begin() as s:
-        running = list(s.scalars(select(Job).where(Job.status == JobStatus.RUNNING)))
+        # rows another transaction holds (a worker writing its result right now) are alive: skip
+        running = list(s.scalars(select(Job).where(Job.status == JobStatus.RUNNING).with_for_update(skip_locked=True)))
         for job in running:
             if job.id in exclude:
                 continue

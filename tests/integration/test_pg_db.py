@@ -212,3 +212,30 @@ def test_db_mutex_excludes_other_connections(sessions):
     t.join(10)
     with db_mutex(sessions, "t", wait=False) as got:
         assert got is True
+
+
+def test_orphan_recovery_skips_a_job_whose_worker_is_writing_its_result(sessions):
+    """A worker's final transaction holds its job row (FOR UPDATE); another replica's orphan
+    recovery must not re-queue the job underneath it (lost update) nor wait for it."""
+    from types import SimpleNamespace
+
+    from app.jobs.work import recover_orphaned_jobs
+
+    (jid,) = _queued_jobs(sessions, 1)
+    long_ago = utcnow() - dt.timedelta(hours=1)
+    with sessions.begin() as s:
+        job = s.get(Job, jid)
+        job.status, job.worker, job.attempts = JobStatus.RUNNING, "elsewhere:1:w", 1
+        job.started_at = job.heartbeat_at = long_ago  # looks orphaned by its heartbeat
+    deps = SimpleNamespace(sessions=sessions, settings=SimpleNamespace(job_lease_s=120.0), worker="recoverer:2:w")
+    with sessions.begin() as s:
+        s.get(Job, jid, with_for_update=True)  # the worker, mid-way through writing its result
+        out: list = []
+        t = threading.Thread(target=lambda: out.append(recover_orphaned_jobs(deps)))
+        t.start()
+        t.join(20)
+        assert not t.is_alive(), "orphan recovery blocked on a row a live worker holds"
+        assert out == [[]]
+    with sessions() as s:
+        assert s.get(Job, jid).status == JobStatus.RUNNING
+    assert recover_orphaned_jobs(deps) == [jid]  # no one holds it any more: now it is re-queued
