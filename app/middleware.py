@@ -1,4 +1,5 @@
-"""Pure-ASGI middleware: request id, body size limit, access log and latency metrics."""
+"""Pure-ASGI middleware: request id, credentials before any body, body size limit, access log and
+latency metrics."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import re
 import time
 import uuid
 
+from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
@@ -17,6 +19,18 @@ from app.problems import problem_response
 access_log = logging.getLogger("app.access")
 _RID_RE = re.compile(r"^[A-Za-z0-9._:-]{1,128}$")
 _BODY_METHODS = {"POST", "PUT", "PATCH"}
+
+
+def presented_key(headers: dict[bytes, bytes]) -> str | None:
+    """The API key a request presents: ``X-API-Key``, else ``Authorization: Bearer <key>``
+    (the same precedence as the route dependency). ``headers``: lower-case names -> values."""
+    key = headers.get(b"x-api-key", b"").decode("latin-1").strip()
+    if key:
+        return key
+    scheme, _, cred = headers.get(b"authorization", b"").decode("latin-1").strip().partition(" ")
+    if scheme.lower() == "bearer" and cred.strip():
+        return cred.strip()
+    return None
 
 
 class BodyTooLarge(HTTPException):
@@ -47,14 +61,14 @@ class RequestContextMiddleware:
         status = {"code": 500}
         limit = self.max_body_bytes
 
-        if (scope.get("method") in _BODY_METHODS and scope.get("path", "").startswith("/v1/")
-                and b"authorization" not in headers and b"x-api-key" not in headers):
-            # no credentials at all: answer before reading (and parsing) a body nobody may send
-            resp = problem_response(401, "unauthorized", "an API key is required (Authorization: Bearer <key> or "
-                                    "X-API-Key)", headers={"WWW-Authenticate": "Bearer"})
-            await resp(scope, receive, send)
-            self._finish(scope, 401, t0)
-            return
+        if scope.get("method") in _BODY_METHODS and scope.get("path", "").startswith("/v1/"):
+            # credentials are checked before a byte of the body is read (and parsed): a body
+            # nobody may send costs nothing; the route's dependency reuses the principal
+            refusal = await self._authenticate_early(scope, headers)
+            if refusal is not None:
+                await refusal(scope, receive, send)
+                self._finish(scope, 401, t0)
+                return
 
         try:
             content_length = int(headers.get(b"content-length", b"-1"))
@@ -93,6 +107,24 @@ class RequestContextMiddleware:
             raise
         finally:
             self._finish(scope, status["code"], t0)
+
+    @staticmethod
+    async def _authenticate_early(scope: Scope, headers: dict):
+        """A 401 response for missing or invalid credentials, else None (principal stored in
+        ``scope["zeropose.principal"]`` as (presented key, principal))."""
+        presented = presented_key(headers)
+        if not presented:
+            return problem_response(401, "unauthorized", "an API key is required (Authorization: Bearer <key> or "
+                                    "X-API-Key)", headers={"WWW-Authenticate": "Bearer"})
+        services = getattr(getattr(scope.get("app"), "state", None), "services", None)
+        if services is None:  # starting up: the route answers 503
+            return None
+        principal = await run_in_threadpool(services.auth.authenticate, presented)  # a DB read
+        if principal is None:
+            return problem_response(401, "invalid_api_key", "the API key is unknown, revoked or malformed",
+                                    headers={"WWW-Authenticate": "Bearer"})
+        scope["zeropose.principal"] = (presented, principal)
+        return None
 
     def _finish(self, scope: Scope, status: int, t0: float) -> None:
         dt = time.perf_counter() - t0

@@ -34,7 +34,11 @@ def require(*roles: str) -> Callable[..., Principal]:
         if not presented:
             raise ProblemError(401, "unauthorized", "an API key is required (Authorization: Bearer <key> or X-API-Key)",
                                headers={"WWW-Authenticate": "Bearer"})
-        principal = get_services(request).auth.authenticate(presented)
+        early = request.scope.get("zeropose.principal")  # checked by the middleware before the body
+        if early is not None and early[0] == presented:
+            principal = early[1]
+        else:
+            principal = get_services(request).auth.authenticate(presented)
         if principal is None:
             raise ProblemError(401, "invalid_api_key", "the API key is unknown, revoked or malformed",
                                headers={"WWW-Authenticate": "Bearer"})

@@ -7,6 +7,7 @@ from __future__ import annotations
 import asyncio
 import hmac
 import io
+import json
 import logging
 import re
 
@@ -234,3 +235,26 @@ def test_a_body_without_credentials_is_refused_before_it_is_read(app_keys, path)
     asyncio.run(client.app(scope, receive, send))
     assert sent[0]["type"] == "http.response.start" and sent[0]["status"] == 401
     assert received == []  # not one byte of the 50 MB body was read
+
+
+@pytest.mark.parametrize("header", [(b"x-api-key", b"zp_000000000000_" + b"0" * 48), (b"authorization", b"Bearer not-a-key")])
+def test_a_body_with_a_wrong_key_is_refused_before_it_is_read(app_keys, header):
+    client, _ = app_keys
+    received, sent = [], []
+
+    async def receive():
+        received.append(1)
+        return {"type": "http.request", "body": b"x" * 65536, "more_body": True}
+
+    async def send(message):
+        sent.append(message)
+
+    scope = {"type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1", "method": "POST", "scheme": "http",
+             "path": "/v1/objects", "raw_path": b"/v1/objects", "root_path": "", "query_string": b"",
+             "headers": [(b"content-type", b"multipart/form-data; boundary=zp"), (b"content-length", b"3000000"), header],
+             "client": ("127.0.0.1", 5000), "server": ("127.0.0.1", 80)}
+    asyncio.run(client.app(scope, receive, send))
+    assert sent[0]["type"] == "http.response.start" and sent[0]["status"] == 401
+    body = json.loads(b"".join(m.get("body", b"") for m in sent if m["type"] == "http.response.body"))
+    assert body["code"] == "invalid_api_key"
+    assert received == []  # the upload was never read
