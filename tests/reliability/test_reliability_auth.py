@@ -216,9 +216,9 @@ def test_ids_cannot_reach_the_file_system(app_keys, bad_id):
         assert r.headers["content-type"].startswith("application/problem+json")
 
 
-@pytest.mark.parametrize("path", ["/v1/objects", "/v1/estimate", "/v1/jobs/job_x/retry"])
-def test_a_body_without_credentials_is_refused_before_it_is_read(app_keys, path):
-    client, _ = app_keys
+def _post_unread(client, path: str, headers: list[tuple[bytes, bytes]]) -> tuple[list, list]:
+    """POST ``path`` straight through the ASGI app with a 50 MB multipart body on offer; returns
+    (messages sent back, receive calls made): no receive call means not a byte was read."""
     received, sent = [], []
 
     async def receive():
@@ -230,9 +230,17 @@ def test_a_body_without_credentials_is_refused_before_it_is_read(app_keys, path)
 
     scope = {"type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1", "method": "POST", "scheme": "http",
              "path": path, "raw_path": path.encode(), "root_path": "", "query_string": b"",
-             "headers": [(b"content-type", b"multipart/form-data; boundary=zp"), (b"content-length", b"50000000")],
+             "headers": [(b"content-type", b"multipart/form-data; boundary=zp"), (b"content-length", b"50000000"),
+                         *headers],
              "client": ("127.0.0.1", 5000), "server": ("127.0.0.1", 80)}
     asyncio.run(client.app(scope, receive, send))
+    return sent, received
+
+
+@pytest.mark.parametrize("path", ["/v1/objects", "/v1/estimate", "/v1/jobs/job_x/retry"])
+def test_a_body_without_credentials_is_refused_before_it_is_read(app_keys, path):
+    client, _ = app_keys
+    sent, received = _post_unread(client, path, [])
     assert sent[0]["type"] == "http.response.start" and sent[0]["status"] == 401
     assert received == []  # not one byte of the 50 MB body was read
 
@@ -240,20 +248,7 @@ def test_a_body_without_credentials_is_refused_before_it_is_read(app_keys, path)
 @pytest.mark.parametrize("header", [(b"x-api-key", b"zp_000000000000_" + b"0" * 48), (b"authorization", b"Bearer not-a-key")])
 def test_a_body_with_a_wrong_key_is_refused_before_it_is_read(app_keys, header):
     client, _ = app_keys
-    received, sent = [], []
-
-    async def receive():
-        received.append(1)
-        return {"type": "http.request", "body": b"x" * 65536, "more_body": True}
-
-    async def send(message):
-        sent.append(message)
-
-    scope = {"type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1", "method": "POST", "scheme": "http",
-             "path": "/v1/objects", "raw_path": b"/v1/objects", "root_path": "", "query_string": b"",
-             "headers": [(b"content-type", b"multipart/form-data; boundary=zp"), (b"content-length", b"3000000"), header],
-             "client": ("127.0.0.1", 5000), "server": ("127.0.0.1", 80)}
-    asyncio.run(client.app(scope, receive, send))
+    sent, received = _post_unread(client, "/v1/objects", [header])
     assert sent[0]["type"] == "http.response.start" and sent[0]["status"] == 401
     body = json.loads(b"".join(m.get("body", b"") for m in sent if m["type"] == "http.response.body"))
     assert body["code"] == "invalid_api_key"
