@@ -75,6 +75,7 @@ def create_app(settings: Settings | None = None, *, configure_logs: bool = True)
         RequestContextMiddleware,
         metrics_getter=lambda: app.state.services.metrics if app.state.services is not None else None,
         max_body_bytes=settings.max_upload_bytes + 1024 * 1024,
+        body_timeout_s=settings.body_timeout_s,
     )
     for module in (objects, jobs, estimate, health):
         app.include_router(module.router)

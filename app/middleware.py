@@ -1,8 +1,9 @@
-"""Pure-ASGI middleware: request id, credentials before any body, body size limit, access log and
-latency metrics."""
+"""Pure-ASGI middleware: request id, credentials before any body, body size limit and deadline,
+access log and latency metrics."""
 
 from __future__ import annotations
 
+import asyncio
 import logging
 import re
 import time
@@ -41,11 +42,20 @@ class BodyTooLarge(HTTPException):
         super().__init__(413, f"request body larger than {limit} bytes")
 
 
+class BodyTimeout(HTTPException):
+    """Raised from ``receive`` when the body has not fully arrived by the deadline (answered 408)."""
+
+    def __init__(self, seconds: float) -> None:
+        super().__init__(408, f"the request body did not arrive within {seconds:g} s; send it in one go "
+                              "(or ask the operator to raise body_timeout_s)")
+
+
 class RequestContextMiddleware:
-    def __init__(self, app: ASGIApp, metrics_getter, max_body_bytes: int) -> None:
+    def __init__(self, app: ASGIApp, metrics_getter, max_body_bytes: int, body_timeout_s: float = 120.0) -> None:
         self.app = app
         self._metrics = metrics_getter
         self.max_body_bytes = max_body_bytes
+        self.body_timeout_s = body_timeout_s
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -82,14 +92,25 @@ class RequestContextMiddleware:
             return
 
         received = 0
+        body_done = False
+        deadline = t0 + self.body_timeout_s
 
         async def limited_receive() -> Message:
-            nonlocal received
-            msg = await receive()
+            nonlocal received, body_done
+            if body_done:  # after the body: disconnect listening, no deadline
+                return await receive()
+            remaining = deadline - time.perf_counter()
+            try:
+                if remaining <= 0:
+                    raise asyncio.TimeoutError
+                msg = await asyncio.wait_for(receive(), remaining)
+            except asyncio.TimeoutError:
+                raise BodyTimeout(self.body_timeout_s) from None
             if msg["type"] == "http.request":
                 received += len(msg.get("body", b""))
                 if received > limit:
                     raise BodyTooLarge(limit)
+                body_done = not msg.get("more_body", False)
             return msg
 
         async def send_with_id(msg: Message) -> None:

@@ -24,6 +24,8 @@ class Settings(BaseSettings):
     max_upload_mb: float = Field(100.0, gt=0, description="Largest accepted upload (CAD file or frame part), MiB.")
     max_faces: int = Field(500_000, gt=0, description="Mesh complexity limit at upload (faces, after decimation).")
     max_image_pixels: int = Field(40_000_000, gt=0, description="Largest decoded image (W*H); bigger -> 413.")
+    body_timeout_s: float = Field(120.0, gt=0, description="A request body must have arrived this many seconds after "
+                                  "the request started (a stalled or trickling client gets 408).")
 
     # estimation pool
     pool_size: int = Field(1, ge=1, description="Warm estimators serving /v1/estimate concurrently.")

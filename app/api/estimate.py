@@ -25,7 +25,7 @@ PARAMS_DOC = (
     "/estimate",
     response_model=EstimateResponse,
     dependencies=[Depends(require("estimate"))],
-    responses=problem_responses(401, 403, 404, 409, 413, 422, 503, 504),
+    responses=problem_responses(401, 403, 404, 408, 409, 413, 422, 503, 504),
     summary="Detect the objects in a frame and estimate their 6D poses",
 )
 async def estimate(

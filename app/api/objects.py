@@ -25,7 +25,7 @@ ObjectId = Annotated[str, Path(description="Object id (obj_...).", max_length=64
     response_model=ObjectCreated,
     dependencies=[Depends(require("onboard"))],
     responses={200: {"model": ObjectCreated, "description": "An identical upload exists; it is returned."},
-               **problem_responses(401, 403, 413, 422)},
+               **problem_responses(401, 403, 408, 413, 422)},
     summary="Upload a CAD model and start onboarding it",
 )
 async def create_object(

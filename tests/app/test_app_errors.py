@@ -280,3 +280,36 @@ def test_readyz_is_a_503_problem_when_not_ready(idle_app, monkeypatch):
     monkeypatch.setattr(client.app.state.services, "started", False)
     body = assert_problem(client.get("/readyz"), 503, "not_ready")
     assert "pool" in body["detail"]
+
+
+@pytest.mark.parametrize("mode", ["stalled", "trickling"])
+def test_a_body_that_does_not_arrive_in_time_is_408(app_factory, mode):
+    import asyncio
+    import time
+
+    with app_factory(job_workers=0, body_timeout_s=0.3) as (client, keys):
+        sent, calls = [], []
+
+        async def receive():
+            calls.append(1)
+            if len(calls) > 1:
+                await asyncio.sleep(3600 if mode == "stalled" else 0.05)
+            return {"type": "http.request", "body": b"--zp\r\n" if len(calls) == 1 else b"x" * 100, "more_body": True}
+
+        async def send(message):
+            sent.append(message)
+
+        key = keys["onboard"].encode()
+        scope = {"type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1", "method": "POST", "scheme": "http",
+                 "path": "/v1/objects", "raw_path": b"/v1/objects", "root_path": "", "query_string": b"",
+                 "headers": [(b"content-type", b"multipart/form-data; boundary=zp"), (b"content-length", b"100000"),
+                             (b"x-api-key", key)],
+                 "client": ("127.0.0.1", 5000), "server": ("127.0.0.1", 80)}
+        t0 = time.perf_counter()
+        asyncio.run(asyncio.wait_for(client.app(scope, receive, send), 10))
+        assert time.perf_counter() - t0 < 5
+        start = next(m for m in sent if m["type"] == "http.response.start")
+        body = json.loads(b"".join(m.get("body", b"") for m in sent if m["type"] == "http.response.body"))
+        assert start["status"] == 408 and body["code"] == "request_timeout" and "body_timeout_s" in body["detail"]
+        # a normal request on the same app is unaffected
+        assert client.get("/v1/objects", headers=auth(keys["onboard"])).status_code == 200
