@@ -140,7 +140,10 @@ class RequestContextMiddleware:
         services = getattr(getattr(scope.get("app"), "state", None), "services", None)
         if services is None:  # starting up: the route answers 503
             return None
-        principal = await run_in_threadpool(services.auth.authenticate, presented)  # a DB read
+        try:
+            principal = await run_in_threadpool(services.auth.authenticate, presented)  # a DB read
+        except Exception:  # the store is unavailable: the route's own check answers (503 problem)
+            return None
         if principal is None:
             return problem_response(401, "invalid_api_key", "the API key is unknown, revoked or malformed",
                                     headers={"WWW-Authenticate": "Bearer"})
