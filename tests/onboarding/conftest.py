@@ -1,6 +1,3 @@
-import io
-
-import numpy as np
 import pytest
 import trimesh
 

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from zeropose.geometry import apply_transform, invert_transform
+from zeropose.geometry import invert_transform
 from zeropose.onboarding import (
     OnboardingCancelled,
     OnboardingConfig,
@@ -55,8 +55,6 @@ def test_onboarding_is_deterministic(l_model, l_templates):
 
 def test_units_do_not_change_the_result(l_model):
     """A model declared in metres (0.001 scale) and the same in mm give identical templates."""
-    import trimesh
-
     from zeropose.mesh import load_mesh
 
     m = l_model.mesh.copy()

@@ -18,7 +18,7 @@ from starlette.routing import Route
 from app.blobs.base import validate_blob_key
 from app.logging import JsonFormatter
 from rel_app import make_keys, make_settings, running_app
-from svc_helpers import assert_problem, auth, box_ply, upload
+from svc_helpers import assert_problem, auth, box_ply
 
 PUBLIC = {"/healthz", "/readyz", "/metrics"}
 ROLES = ("onboard", "estimate", "admin")

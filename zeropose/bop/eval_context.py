@@ -1,4 +1,4 @@
-"""A loaded BOP dataset for one evaluation (``_Context``): the BOP19 targets grouped by
+"""A loaded BOP dataset for one evaluation (``EvalContext``): the BOP19 targets grouped by
 image (optionally the first N images), the GT of those images, the target models with
 their metric points and symmetries, the cameras, and whether GT ``mask_visib`` masks exist;
 plus loading one target frame of it as a pipeline ``Frame``."""
@@ -50,7 +50,7 @@ def _subsample_rows(points: np.ndarray, cap: int, seed: int) -> np.ndarray:
     return points[np.sort(idx)]
 
 
-def _load_frame(split_dir: Path, key, cams: dict, objs):
+def load_frame(split_dir: Path, key, cams: dict, objs):
     from zeropose.pipeline import Frame
 
     s, i = key
@@ -61,7 +61,7 @@ def _load_frame(split_dir: Path, key, cams: dict, objs):
 
 
 @dataclass
-class _Context:
+class EvalContext:
     """A loaded dataset (internal): paths, targets, GT, models and their metric points."""
 
     dataset_dir: Path
@@ -79,7 +79,7 @@ class _Context:
     eval_cfg: BopEvalConfig
 
 
-def _load_context(dataset_dir: str | Path, cfg: EvalConfig) -> _Context:
+def load_context(dataset_dir: str | Path, cfg: EvalConfig) -> EvalContext:
     from zeropose.mesh import load_mesh
 
     dataset_dir = Path(dataset_dir)
@@ -104,5 +104,5 @@ def _load_context(dataset_dir: str | Path, cfg: EvalConfig) -> _Context:
         info[o] = {"points": verts, "diameter": float(models_info[o]["diameter"]), "entry": models_info[o]}
     syms = {o: np.stack(symmetry_transforms(models_info[o], eval_cfg.max_sym_disc_step)) for o in obj_ids}
     cams = {s: ds.load_scene_camera(ds.scene_camera_path(split_dir, s)) for s in sorted({k[0] for k in by_image})}
-    return _Context(dataset_dir, split_dir, targets, by_image, gts, models_info, models, mesh_files, info, syms, cams,
+    return EvalContext(dataset_dir, split_dir, targets, by_image, gts, models_info, models, mesh_files, info, syms, cams,
                     _gt_masks_available(split_dir, gts), eval_cfg)

@@ -10,11 +10,11 @@ from typing import Any
 
 import numpy as np
 
-from zeropose.bop.eval_context import _Context, _load_frame
+from zeropose.bop.eval_context import EvalContext, load_frame
 from zeropose.bop.eval_types import EvalResult
 from zeropose.bop.io import write_bop_csv, write_coco_results
 from zeropose.bop.matching import top_n_order
-from zeropose.bop.runners import _bbox, _surface_cloud, _visible_mask
+from zeropose.bop.runners import mask_bbox, surface_cloud, visible_mask
 
 
 @dataclass(frozen=True)
@@ -27,7 +27,7 @@ class _ModelStub:
     info: Any
 
 
-def _gallery(result: EvalResult, ctx: _Context, ests_by_image: dict, renderer):
+def _gallery(result: EvalResult, ctx: EvalContext, ests_by_image: dict, renderer):
     """[(title, (H, W, 3) uint8)]: estimate | GT overlays of the best and worst frames."""
     from zeropose.bop.rle import rle_to_mask
     from zeropose.pipeline import FrameResult, Instance, PoseEstimate, StageTimings, draw_overlay
@@ -41,13 +41,13 @@ def _gallery(result: EvalResult, ctx: _Context, ests_by_image: dict, renderer):
     picks = [("best", im) for im in order[:n]]
     picks += [("worst", im) for im in reversed(order[n:][-n:])]
     models = ctx.models
-    stubs = {o: _ModelStub(str(o), _surface_cloud(models[o].mesh, 4096, 0).astype(np.float32),
+    stubs = {o: _ModelStub(str(o), surface_cloud(models[o].mesh, 4096, 0).astype(np.float32),
                            float(models[o].info.diameter), models[o].info) for o in models}
     out = []
     zero_t = StageTimings(0.0, 0.0, 0.0, 0.0)
     for kind, im in picks:
         key = (im.scene_id, im.im_id)
-        frame = _load_frame(ctx.split_dir, key, ctx.cams, ctx.by_image[key])
+        frame = load_frame(ctx.split_dir, key, ctx.cams, ctx.by_image[key])
         kept = []
         for obj, n_inst in ctx.by_image[key].items():
             cand = [e for e in ests_by_image.get(key, []) if e.obj_id == obj]
@@ -62,17 +62,17 @@ def _gallery(result: EvalResult, ctx: _Context, ests_by_image: dict, renderer):
         for g in ctx.gts[key].instances:
             if g.obj_id not in ctx.by_image[key]:
                 continue
-            m = _visible_mask(renderer, models[g.obj_id], g.cam_from_model, frame.K, frame.depth_mm)
+            m = visible_mask(renderer, models[g.obj_id], g.cam_from_model, frame.K, frame.depth_mm)
             if m.any():
                 fit = depth_fit(g.cam_from_model, stubs[g.obj_id].model_points, frame.depth_mm, frame.K, max(10.0, 0.05 * stubs[g.obj_id].diameter))
-                g_insts.append(Instance(str(g.obj_id), 1.0, m, tuple(int(v) for v in _bbox(m)), PoseEstimate(g.cam_from_model, fit, 0.0, 0.0, 0)))
+                g_insts.append(Instance(str(g.obj_id), 1.0, m, tuple(int(v) for v in mask_bbox(m)), PoseEstimate(g.cam_from_model, fit, 0.0, 0.0, 0)))
         gt_img = draw_overlay(frame, FrameResult(tuple(g_insts), zero_t), list(stubs.values()))
         title = f"{kind}: scene {im.scene_id} im {im.im_id}  recall {im.recall:.2f}  left: estimate, right: GT"
         out.append((title, np.concatenate([est_img, gt_img], axis=1)))
     return out
 
 
-def _write_outputs(result: EvalResult, out_dir: Path, ctx: _Context, ests_by_image: dict, renderer) -> dict[str, str]:
+def write_outputs(result: EvalResult, out_dir: Path, ctx: EvalContext, ests_by_image: dict, renderer) -> dict[str, str]:
     from zeropose.bop.report import write_report
 
     out_dir.mkdir(parents=True, exist_ok=True)

@@ -22,8 +22,8 @@ import numpy as np
 
 from zeropose.bop import dataset as ds
 from zeropose.bop.coco_eval import CocoScores, GtMask, evaluate_segmentation
-from zeropose.bop.eval_context import _Context, _load_context, _load_frame
-from zeropose.bop.eval_outputs import _write_outputs
+from zeropose.bop.eval_context import EvalContext, load_context, load_frame
+from zeropose.bop.eval_outputs import write_outputs
 from zeropose.bop.eval_types import (
     MATCH_MSSD_FRAC,
     METHODS,
@@ -34,11 +34,11 @@ from zeropose.bop.eval_types import (
     InstanceError,
     SubsetScores,
 )
-from zeropose.bop.instance_errors import _instance_errors, _summary
+from zeropose.bop.instance_errors import match_instance_errors, summarise_errors
 from zeropose.bop.io import PoseRow, SegmentationRow
-from zeropose.bop.runners import _run_baseline, _run_dor, _surface_cloud
+from zeropose.bop.runners import run_baseline, run_dor, surface_cloud
 from zeropose.bop.scores import BopScores, evaluate_poses
-from zeropose.bop.template_cache import _onboard_all, template_cache_key
+from zeropose.bop.template_cache import onboard_all, template_cache_key
 from zeropose.registration.config import RegistrationConfig
 
 __all__ = [
@@ -97,7 +97,7 @@ class _Progress:
             self._bar.close()
 
 
-def _score_poses(ctx: _Context, rows: list[PoseRow], renderer, vsd: bool) -> BopScores:
+def _score_poses(ctx: EvalContext, rows: list[PoseRow], renderer, vsd: bool) -> BopScores:
     keys = set(ctx.by_image)
     rows = [r for r in rows if (r.scene_id, r.im_id) in keys]
 
@@ -111,7 +111,7 @@ def _score_poses(ctx: _Context, rows: list[PoseRow], renderer, vsd: bool) -> Bop
                           render_depth=render_depth if vsd else None, depth_tests=depth_test if vsd else None, config=ctx.eval_cfg)
 
 
-def _score_segmentation(ctx: _Context, seg_rows: list[SegmentationRow]) -> CocoScores | None:
+def _score_segmentation(ctx: EvalContext, seg_rows: list[SegmentationRow]) -> CocoScores | None:
     if not ctx.have_masks:
         return None
     gt_m, extra = [], []
@@ -130,7 +130,7 @@ def _score_segmentation(ctx: _Context, seg_rows: list[SegmentationRow]) -> CocoS
 def score_subset(dataset_dir: str | Path, result: EvalResult, max_images: int, *, renderer: Any = None) -> SubsetScores:
     """Re-score ``result`` (from ``evaluate_dataset`` on ``dataset_dir``) on its first
     ``max_images`` target images, e.g. to compare with a run limited by ``max_images``."""
-    ctx = _load_context(dataset_dir, replace(result.config, max_images=max_images))
+    ctx = load_context(dataset_dir, replace(result.config, max_images=max_images))
     own = renderer is None and result.config.vsd
     if own:
         from zeropose.render import Renderer
@@ -158,13 +158,13 @@ def evaluate_dataset(dataset_dir: str | Path, config: EvalConfig | None = None, 
     or when ``gt_masks`` is asked for and the split has no ``mask_visib`` masks.
     """
     cfg = config or EvalConfig()
-    ctx = _load_context(dataset_dir, cfg)
+    ctx = load_context(dataset_dir, cfg)
     if cfg.gt_masks and not ctx.have_masks:
         raise ValueError(f"--gt-masks needs mask_visib masks for every GT instance; {ctx.split_dir} has none (or not all)")
     notes: list[str] = []
     if cfg.method == "baseline":
         for o, m in ctx.models.items():
-            ctx.info[o]["cloud"] = _surface_cloud(m.mesh, cfg.baseline_model_points, cfg.seed)
+            ctx.info[o]["cloud"] = surface_cloud(m.mesh, cfg.baseline_model_points, cfg.seed)
     ref_radius = cfg.reference_radius_mm
     if ref_radius is None:
         ref_radius = float(np.median([m.info.radius for m in ctx.models.values()]))
@@ -188,7 +188,7 @@ def evaluate_dataset(dataset_dir: str | Path, config: EvalConfig | None = None, 
         sets, onboarding_s, hits, estimator = None, 0.0, 0, None
         if cfg.method == "dor":
             estimator = Estimator(pipe_cfg)
-            sets, onboarding_s, hits = _onboard_all(ctx.models, ctx.mesh_files, onb_cfg, cache_dir, renderer, estimator.visual_backend)
+            sets, onboarding_s, hits = onboard_all(ctx.models, ctx.mesh_files, onb_cfg, cache_dir, renderer, estimator.visual_backend)
 
         pose_rows, seg_rows, images, ests_by_image = [], [], [], {}
         bar = _Progress(len(ctx.by_image), label, cfg.progress)
@@ -196,7 +196,7 @@ def evaluate_dataset(dataset_dir: str | Path, config: EvalConfig | None = None, 
             for key, objs in ctx.by_image.items():
                 s, i = key
                 try:
-                    frame = _load_frame(ctx.split_dir, key, ctx.cams, objs)
+                    frame = load_frame(ctx.split_dir, key, ctx.cams, objs)
                 except ValueError as exc:
                     notes.append(f"scene {s} im {i} skipped: {exc}")
                     images.append(ImageResult(s, i, 0.0, 0.0, 0.0, 0.0, 0, note=str(exc)))
@@ -207,9 +207,9 @@ def evaluate_dataset(dataset_dir: str | Path, config: EvalConfig | None = None, 
                     if cfg.gt_masks:
                         gm = [(g.obj_id, ds.load_mask(ds.mask_visib_path(ctx.split_dir, s, i, k)))
                               for k, g in enumerate(ctx.gts[key].instances) if g.obj_id in objs]
-                    ests, tm = _run_dor(estimator, frame, sets, objs, gm)
+                    ests, tm = run_dor(estimator, frame, sets, objs, gm)
                 else:
-                    ests, tm, failures = _run_baseline(frame, objs, ctx.models, ctx.info, renderer, cfg)
+                    ests, tm, failures = run_baseline(frame, objs, ctx.models, ctx.info, renderer, cfg)
                     notes += [f"scene {s} im {i} baseline failed for {f}" for f in failures]
                 ests_by_image[key] = ests
                 for e in ests:
@@ -254,18 +254,18 @@ def evaluate_dataset(dataset_dir: str | Path, config: EvalConfig | None = None, 
         result = EvalResult(
             dataset=ctx.dataset_dir.resolve().name.replace("_", "-"), label=label, config=cfg, scores=scores,
             segmentation=segmentation, segmentation_note=seg_note, images=tuple(images), instance_errors=tuple(inst_errs),
-            errors=_summary(inst_errs, n_valid), mean_timings_s=mean_t, onboarding_s=float(onboarding_s),
+            errors=summarise_errors(inst_errs, n_valid), mean_timings_s=mean_t, onboarding_s=float(onboarding_s),
             onboarding_cache_hits=hits, pose_rows=tuple(pose_rows), seg_rows=tuple(seg_rows), settings=settings, notes=tuple(notes),
         )
         if out_dir is not None:
-            result = replace(result, files=_write_outputs(result, out_dir, ctx, ests_by_image, renderer))
+            result = replace(result, files=write_outputs(result, out_dir, ctx, ests_by_image, renderer))
         return result
     finally:
         if own_renderer:
             renderer.close()
 
 
-def _per_image(ctx: _Context, images: list[ImageResult], pose_rows: list[PoseRow], ests_by_image: dict, sets):
+def _per_image(ctx: EvalContext, images: list[ImageResult], pose_rows: list[PoseRow], ests_by_image: dict, sets):
     """Per-image recall and mean MSSD, and the instance errors of every image."""
     inst_errs, n_valid, out = [], 0, []
     rows_by_image: dict[tuple[int, int], list[PoseRow]] = {}
@@ -274,7 +274,7 @@ def _per_image(ctx: _Context, images: list[ImageResult], pose_rows: list[PoseRow
     for im in images:
         key = (im.scene_id, im.im_id)
         objs = ctx.by_image[key]
-        errs, nv = _instance_errors(key, ctx.gts[key], objs, ests_by_image.get(key, []), ctx.info, sets, ctx.syms, ctx.eval_cfg)
+        errs, nv = match_instance_errors(key, ctx.gts[key], objs, ests_by_image.get(key, []), ctx.info, sets, ctx.syms, ctx.eval_cfg)
         inst_errs.extend(errs)
         n_valid += nv
         recall = float("nan")

@@ -10,7 +10,7 @@ import numpy as np
 from zeropose.bop.errors import mspd, mssd, viewpoint_error_deg
 from zeropose.bop.eval_types import MATCH_MSSD_FRAC, ErrorSummary, InstanceError
 from zeropose.bop.matching import gt_valid_mask, match_greedy, top_n_order
-from zeropose.bop.runners import _Est
+from zeropose.bop.runners import WrittenEstimate
 from zeropose.bop.scores import MSPD_REFERENCE_WIDTH, BopEvalConfig
 
 
@@ -21,7 +21,7 @@ def _center(info_entry: dict) -> np.ndarray:
         return np.zeros(3)
 
 
-def _instance_errors(key, img, objs, ests_img: list[_Est], info: dict, sets: dict | None, syms: dict, eval_cfg: BopEvalConfig):
+def match_instance_errors(key, img, objs, ests_img: list[WrittenEstimate], info: dict, sets: dict | None, syms: dict, eval_cfg: BopEvalConfig):
     """Assign estimates to valid GT (BOP19 top-n per object, greedy by score) and measure."""
     out = []
     obj_ids = np.array([g.obj_id for g in img.instances], dtype=np.int64)
@@ -67,7 +67,7 @@ def _instance_errors(key, img, objs, ests_img: list[_Est], info: dict, sets: dic
     return out, int(valid.sum())
 
 
-def _summary(errs: list[InstanceError], n_valid: int) -> ErrorSummary:
+def summarise_errors(errs: list[InstanceError], n_valid: int) -> ErrorSummary:
     m = [e for e in errs if e.matched]
 
     def stat(vals, fn):

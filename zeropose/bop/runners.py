@@ -1,6 +1,6 @@
-"""Running one method on one frame: ``_run_dor`` (the ZeroPose pipeline, optionally on
-given masks) and ``_run_baseline`` (FPFH + RANSAC + ICP of the whole CAD cloud against the
-scene cloud minus its dominant plane), both returning the written estimates (``_Est``) and
+"""Running one method on one frame: ``run_dor`` (the ZeroPose pipeline, optionally on
+given masks) and ``run_baseline`` (FPFH + RANSAC + ICP of the whole CAD cloud against the
+scene cloud minus its dominant plane), both returning the written estimates (``WrittenEstimate``) and
 seconds per stage; plus the small geometry helpers they share with the gallery (surface
 sampling, plane removal, visible mask of a rendered model, mask bbox and RLE)."""
 
@@ -16,7 +16,7 @@ from zeropose.registration.config import RegistrationConfig
 
 
 @dataclass(frozen=True)
-class _Est:
+class WrittenEstimate:
     """One written estimate (internal): what the CSV, COCO file and gallery need."""
 
     obj_id: int
@@ -28,7 +28,7 @@ class _Est:
     fit: float = 0.0  # DOR: depth fit of the pose; baseline: ICP fitness
 
 
-def _surface_cloud(mesh, n: int, seed: int) -> np.ndarray:
+def surface_cloud(mesh, n: int, seed: int) -> np.ndarray:
     """(n, 3) float64 points sampled on the whole mesh surface, mm (deterministic)."""
     import trimesh
 
@@ -54,21 +54,21 @@ def _remove_dominant_plane(points: np.ndarray, distance_mm: float, seed: int) ->
     return pts[keep] if keep.sum() >= 100 else pts
 
 
-def _visible_mask(renderer, model, T: np.ndarray, K: np.ndarray, depth_mm: np.ndarray, delta_mm: float = 15.0) -> np.ndarray:
+def visible_mask(renderer, model, T: np.ndarray, K: np.ndarray, depth_mm: np.ndarray, delta_mm: float = 15.0) -> np.ndarray:
     """(H, W) bool: where the model at ``T`` is rendered and not behind the scene depth."""
     H, W = depth_mm.shape
     d = renderer.render(model, T, K, (W, H)).depth
     return (d > 0) & ((depth_mm == 0) | (d <= depth_mm + delta_mm))
 
 
-def _bbox(mask: np.ndarray) -> tuple[float, float, float, float]:
+def mask_bbox(mask: np.ndarray) -> tuple[float, float, float, float]:
     ys, xs = np.nonzero(mask)
     if len(xs) == 0:
         return (0.0, 0.0, 0.0, 0.0)
     return (float(xs.min()), float(ys.min()), float(xs.max() - xs.min() + 1), float(ys.max() - ys.min() + 1))
 
 
-def _run_baseline(frame, objs: dict[int, int], models: dict, info: dict, renderer, cfg: EvalConfig):
+def run_baseline(frame, objs: dict[int, int], models: dict, info: dict, renderer, cfg: EvalConfig):
     from zeropose.geometry.camera import backproject
     from zeropose.registration import RegistrationError, global_registration_baseline
 
@@ -92,8 +92,8 @@ def _run_baseline(frame, objs: dict[int, int], models: dict, info: dict, rendere
     t_reg = time.perf_counter() - t1
     ests = []
     for obj, T, fit in poses:
-        m = _visible_mask(renderer, models[obj], T, frame.K, frame.depth_mm)
-        ests.append(_Est(obj, float(fit), T, _rle(m), _bbox(m), -1, float(fit)))
+        m = visible_mask(renderer, models[obj], T, frame.K, frame.depth_mm)
+        ests.append(WrittenEstimate(obj, float(fit), T, _rle(m), mask_bbox(m), -1, float(fit)))
     total = time.perf_counter() - t0
     return ests, {"discovery": t_prep, "orientation": 0.0, "registration": t_reg, "total": total}, failures
 
@@ -104,7 +104,7 @@ def _rle(mask: np.ndarray) -> dict:
     return mask_to_rle(mask)
 
 
-def _run_dor(estimator, frame, sets: dict, objs: dict[int, int], gt_masks: list | None):
+def run_dor(estimator, frame, sets: dict, objs: dict[int, int], gt_masks: list | None):
     prompted = [sets[o] for o in sorted(objs)]
     masks = None if gt_masks is None else [(str(o), m) for o, m in gt_masks]
     res = estimator.estimate(frame, prompted, masks=masks)
@@ -113,6 +113,6 @@ def _run_dor(estimator, frame, sets: dict, objs: dict[int, int], gt_masks: list 
         T = inst.pose.cam_from_model if inst.pose is not None else None
         ti = inst.pose.template_index if inst.pose is not None else -1
         fit = inst.pose.depth_fit if inst.pose is not None else 0.0
-        ests.append(_Est(int(inst.object_id), float(inst.score), T, inst.rle(), tuple(float(v) for v in inst.bbox), int(ti), float(fit)))
+        ests.append(WrittenEstimate(int(inst.object_id), float(inst.score), T, inst.rle(), tuple(float(v) for v in inst.bbox), int(ti), float(fit)))
     t = res.timings
     return ests, {"discovery": t.discovery, "orientation": t.orientation, "registration": t.registration, "total": t.total}

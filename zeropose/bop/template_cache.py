@@ -29,7 +29,7 @@ def template_cache_key(mesh_file: str | Path, onboarding_config: Any, visual_nam
     return f"{_file_sha256(Path(mesh_file))[:16]}-{hashlib.sha256(blob.encode()).hexdigest()[:12]}"
 
 
-def _onboard_all(models: dict, mesh_files: dict, onb_cfg, cache_dir: Path | None, renderer, visual) -> tuple[dict, float, int]:
+def onboard_all(models: dict, mesh_files: dict, onb_cfg, cache_dir: Path | None, renderer, visual) -> tuple[dict, float, int]:
     from zeropose.onboarding import TemplateStoreError, load_template_set, onboard, save_template_set
 
     t0 = time.perf_counter()

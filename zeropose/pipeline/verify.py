@@ -13,7 +13,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from zeropose.geometry.camera import project
 from zeropose.geometry.checks import check_shape
 from zeropose.geometry.transforms import invert_transform
 from zeropose.pipeline.fit import PosedModel, depth_fit, pose_model
