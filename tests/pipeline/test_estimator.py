@@ -184,3 +184,21 @@ def test_slivers_never_reach_embedding_or_registration(world):
     seen.clear()
     off.estimate(Frame.create(scene.rgb, scene.depth, K, 1.0), sets)
     assert seen == [2]
+
+
+def test_estimator_caches_do_not_keep_template_sets_alive(world):
+    import gc
+    import weakref
+
+    from zeropose.onboarding import template_set_from_bytes, template_set_to_bytes
+
+    sets, scene, truth, K = world
+    copy = template_set_from_bytes(template_set_to_bytes(sets[0]))  # a set only this test holds
+    est = Estimator(PipelineConfig(viewpoint_filtering=False))  # fills both caches
+    result = est.estimate(Frame.create(scene.rgb, scene.depth, K, 1.0), [copy])
+    assert result.instances and len(est._patch_cache) == 1 and len(est._full_cache) == 1
+    ref = weakref.ref(copy)
+    del copy
+    gc.collect()
+    assert ref() is None  # evicted by its owner (e.g. the service's LRU): gone, with its cache entries
+    assert len(est._patch_cache) == 0 and len(est._full_cache) == 0

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import threading
 import time
+import weakref
 from dataclasses import dataclass
 from typing import Any, Sequence
 
@@ -71,8 +72,9 @@ class Estimator:
             proposals = create_proposal_backend(self.config.proposal_backend)
         self.visual_backend = visual
         self.proposal_backend = proposals
-        self._full_cache: dict[tuple, Any] = {}
-        self._patch_cache: dict[int, tuple[Any, PatchIndex]] = {}
+        # keyed by the template set itself, weakly (TemplateSet compares by identity)
+        self._full_cache: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+        self._patch_cache: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
         self._lock = threading.Lock()
 
     @property
@@ -152,28 +154,24 @@ class Estimator:
         return [items[k] for k in keep]
 
     def _patch_index(self, ts: Any) -> PatchIndex:
-        """The object's packed valid template patches (built once per template set)."""
+        """The object's packed valid template patches (built once per template set; the cache
+        holds the set weakly, so an evicted set and its index are freed together)."""
         with self._lock:
-            hit = self._patch_cache.get(id(ts))
-        if hit is not None and hit[0] is ts:
-            return hit[1]
-        index = PatchIndex.build(ts.patch_emb, ts.patch_valid)
-        with self._lock:
-            if len(self._patch_cache) > 256:
-                self._patch_cache.clear()
-            self._patch_cache[id(ts)] = (ts, index)
-        return index
+            hit = self._patch_cache.get(ts)
+        if hit is None:
+            hit = PatchIndex.build(ts.patch_emb, ts.patch_valid)
+            with self._lock:
+                self._patch_cache[ts] = hit
+        return hit
 
     def _full_model_embedding(self, ts: Any, cfg: PipelineConfig):
-        key = (ts.object_id, id(ts), cfg.registration)
         with self._lock:
-            hit = self._full_cache.get(key)
+            per_config = self._full_cache.setdefault(ts, {})
+            hit = per_config.get(cfg.registration)
         if hit is None:
             hit = compute_geometric_embedding(ts.model_points, ts.radius, cfg.registration)
             with self._lock:
-                if len(self._full_cache) > 64:
-                    self._full_cache.clear()
-                self._full_cache[key] = hit
+                per_config[cfg.registration] = hit
         return hit
 
     # -- public ----------------------------------------------------------------------------
