@@ -8,8 +8,10 @@ Steps (all lengths scaled by ``1 / r_O`` when ``config.normalize``):
 3. per candidate: coarse FPFH matches -> seeded RANSAC over pairwise-compatible triplets,
    samples ranked by geometric overlap with the scene, best distinct ones refitted by weighted
    SVD; then fine feature-guided matching (weighted SVD, shrinking radius) from each of them
-   and from the optional orientation prior; each hypothesis is scored by the one-sided Chamfer
-   distance from the scene to the posed candidate cloud, the candidate keeps its best;
+   and from the optional orientation prior (of all candidates' hypotheses, only the
+   ``refine_budget`` that overlap the scene best); each refined hypothesis is scored by the
+   one-sided Chamfer distance from the scene to the posed candidate cloud, the candidate
+   keeps its best;
 4. the candidate with the smallest Chamfer distance wins; optional ICP refinement
    (point-to-plane by default) of the scene against the union of the candidates' fine clouds
    (all lie in the model frame) or the winner's alone.
