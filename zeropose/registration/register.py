@@ -4,7 +4,8 @@ Steps (all lengths scaled by ``1 / r_O`` when ``config.normalize``):
 
 1. mean-shift outlier removal on the scene points (bandwidth 1 = r_O), then removal of
    isolated points (neighbour count far under the median);
-2. scene embedding (coarse and fine levels, normals towards the camera, FPFH);
+2. scene embedding (coarse and fine levels, normals towards the camera, FPFH) -- steps 1-2 are
+   :func:`prepare_scene`, whose result serves several candidate batches;
 3. per candidate: coarse FPFH matches -> seeded RANSAC over pairwise-compatible triplets,
    samples ranked by geometric overlap with the scene, best distinct ones refitted by weighted
    SVD; then fine feature-guided matching (weighted SVD, shrinking radius) from each of them
