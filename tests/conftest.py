@@ -17,6 +17,16 @@ def rng():
     return np.random.default_rng(0)
 
 
+@pytest.fixture(scope="module")
+def renderer():
+    """One offscreen renderer (its own GL thread) per test module, closed after it."""
+    from zeropose.render import Renderer
+
+    r = Renderer()
+    yield r
+    r.close()
+
+
 @pytest.fixture(scope="session")
 def real_data() -> Path:
     if not REAL.is_dir():

@@ -104,15 +104,6 @@ def build_dataset(root: Path, renderer) -> Path:
 
 
 @pytest.fixture(scope="module")
-def renderer():
-    from zeropose.render import Renderer
-
-    r = Renderer()
-    yield r
-    r.close()
-
-
-@pytest.fixture(scope="module")
 def work(tmp_path_factory, renderer):
     root = tmp_path_factory.mktemp("evalds")
     return {"ds": build_dataset(root / "tinybop", renderer), "cache": root / "cache", "out": root / "reports"}

@@ -28,7 +28,6 @@ from zeropose.mesh import load_mesh  # noqa: E402
 from zeropose.onboarding import OnboardingConfig, onboard, template_set_from_bytes, template_set_to_bytes  # noqa: E402
 from zeropose.pipeline import BackendMismatchError, Estimator, Frame, FrameResult, Instance, PipelineConfig  # noqa: E402
 from zeropose.pipeline.results import PoseEstimate, StageTimings  # noqa: E402
-from zeropose.render import Renderer  # noqa: E402
 from zeropose.visual import create_visual_backend  # noqa: E402
 from zeropose.visual.dinov2 import DINOv2Backend  # noqa: E402
 from neural_checkpoints import build_ultralytics, random_official_state, save_ultralytics_checkpoint  # noqa: E402
@@ -66,13 +65,6 @@ def resting(mesh: trimesh.Trimesh, xy, yaw_deg: float) -> np.ndarray:
     R = np.array([[np.cos(a), -np.sin(a), 0.0], [np.sin(a), np.cos(a), 0.0], [0.0, 0.0, 1.0]])
     zmin = (np.asarray(mesh.vertices) @ R.T)[:, 2].min()
     return make_transform(R, [xy[0], xy[1], -zmin])
-
-
-@pytest.fixture(scope="module")
-def renderer():
-    r = Renderer()
-    yield r
-    r.close()
 
 
 @pytest.fixture(scope="module")

@@ -3,14 +3,7 @@ import pytest
 import trimesh
 
 from zeropose.geometry import apply_transform, invert_transform, make_transform
-from zeropose.render import Renderer, crop_square, template_poses, viewpoint_directions
-
-
-@pytest.fixture(scope="module")
-def renderer():
-    r = Renderer()
-    yield r
-    r.close()
+from zeropose.render import crop_square, template_poses, viewpoint_directions
 
 
 def _sphere_depth(K, size, center, radius):
