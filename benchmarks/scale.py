@@ -30,6 +30,7 @@ from pathlib import Path
 from _common import ROOT, table
 
 sys.path.insert(0, str(ROOT / "tests" / "integration"))
+sys.path.insert(0, str(ROOT / "tests"))  # pg_helpers
 sys.path.insert(0, str(ROOT / "tests" / "app"))
 
 import httpx  # noqa: E402

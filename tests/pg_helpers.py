@@ -1,4 +1,4 @@
-"""PostgreSQL / Redis helpers of the integration tests (no fixtures here; see conftest.py).
+"""PostgreSQL / Redis helpers of the tests (no fixtures here; see tests/app and tests/integration conftest).
 
 The servers are started by scripts/services.sh (``.ci/run`` -> scripts/test.sh) and named by
 ``ZEROPOSE_TEST_POSTGRES_URL`` (a database we may create databases from) and
@@ -7,8 +7,10 @@ The servers are started by scripts/services.sh (``.ci/run`` -> scripts/test.sh) 
 
 from __future__ import annotations
 
+import contextlib
 import os
 import uuid
+from typing import Iterator
 
 import pytest
 
@@ -16,20 +18,21 @@ PG_ENV = "ZEROPOSE_TEST_POSTGRES_URL"
 REDIS_ENV = "ZEROPOSE_TEST_REDIS_URL"
 
 
-def admin_pg_url() -> str:
-    url = os.environ.get(PG_ENV)
+def _server_url(env: str, server: str, client_module: str) -> str:
+    """The test server URL in ``env``, or skip (no server, or the scale extra missing)."""
+    url = os.environ.get(env)
     if not url:
-        pytest.skip(f"{PG_ENV} not set (scripts/test.sh starts PostgreSQL and sets it)")
-    pytest.importorskip("psycopg", reason="the scale extra is not installed")
+        pytest.skip(f"{env} not set (scripts/test.sh starts {server} and sets it)")
+    pytest.importorskip(client_module, reason="the scale extra is not installed")
     return url
+
+
+def admin_pg_url() -> str:
+    return _server_url(PG_ENV, "PostgreSQL", "psycopg")
 
 
 def redis_url() -> str:
-    url = os.environ.get(REDIS_ENV)
-    if not url:
-        pytest.skip(f"{REDIS_ENV} not set (scripts/test.sh starts Redis and sets it)")
-    pytest.importorskip("celery", reason="the scale extra is not installed")
-    return url
+    return _server_url(REDIS_ENV, "Redis", "celery")
 
 
 def _admin_engine(admin_url: str):
@@ -59,3 +62,13 @@ def drop_database(admin_url: str, url: str) -> None:
     with engine.connect() as conn:
         conn.exec_driver_sql(f'DROP DATABASE IF EXISTS "{name}" WITH (FORCE)')
     engine.dispose()
+
+
+@contextlib.contextmanager
+def fresh_database(admin_url: str) -> Iterator[str]:
+    """A new, empty (unmigrated) database for the block; dropped after it."""
+    url = create_database(admin_url)
+    try:
+        yield url
+    finally:
+        drop_database(admin_url, url)

@@ -1,7 +1,0 @@
-"""tests/app/test_app_jobs.py, unchanged, on PostgreSQL (the fixtures of this folder's conftest)."""
-
-import pytest
-
-from test_app_jobs import *  # noqa: F401,F403  (the tests and their module fixtures)
-
-pytestmark = pytest.mark.integration
