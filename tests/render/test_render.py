@@ -121,3 +121,13 @@ def test_crop_rejects_empty_and_bad_shapes():
         crop_square(np.zeros((10, 10, 3), np.uint8), np.zeros((10, 10), bool))
     with pytest.raises(ValueError, match=r"\(10, 10\)"):
         crop_square(np.zeros((10, 10), np.uint8), np.zeros((10, 10), bool))
+
+
+def test_mask_bounds_match_nonzero(rng):
+    from zeropose.render import mask_bounds
+
+    for _ in range(5):
+        m = rng.random((48, 64)) < 0.02
+        ys, xs = np.nonzero(m)
+        assert mask_bounds(m) == (xs.min(), ys.min(), xs.max() + 1, ys.max() + 1)
+    assert mask_bounds(np.zeros((4, 4), bool)) is None

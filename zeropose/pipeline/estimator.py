@@ -26,7 +26,7 @@ from zeropose.pipeline.results import FrameResult, Instance, PoseEstimate, Stage
 from zeropose.registration.embedding import compute_geometric_embedding
 from zeropose.registration.errors import RegistrationError
 from zeropose.registration.register import prepare_scene, register
-from zeropose.render.crop import crop_square
+from zeropose.render.crop import crop_square, mask_bounds
 
 
 class BackendMismatchError(ValueError):
@@ -237,25 +237,21 @@ class Estimator:
                 ts = sets[c.object_pos]
                 area, depth = _mask_depth(c.mask, frame.depth_mm)
 
-                def visibility(t: np.ndarray) -> np.ndarray:
-                    if depth <= 0:
-                        return np.zeros(len(t))
-                    return np.array([visibility_estimate(area, depth, float(frame.intrinsics.fx), float(ts.mask_area[k]),
-                                                         float(np.linalg.norm(ts.cam_from_model[k][:3, 3])), float(ts.K[0, 0]),
-                                                         ts.radius) for k in t])
+                def visibility(k: int) -> float:
+                    return _template_visibility(area, depth, frame, ts, k)
 
                 # a sliver too small for even the smallest view of the object is not scored on
                 gate = masks is None and cfg.min_visibility > 0 and depth > 0
-                if gate and visibility(np.array([int(np.argmin(ts.mask_area))]))[0] < cfg.min_visibility:
+                if gate and visibility(int(np.argmin(ts.mask_area))) < cfg.min_visibility:
                     continue
                 sp = indexed_patch_scores(emb.patches[ei], emb.patch_valid[ei], self._patch_index(ts))
                 k_idx = top_k(sp, len(sp))  # full ranking; the first top_k are the candidates
                 best = int(k_idx[0])
                 disc_score = c.score if masks is None else float(np.dot(emb.image[ei], ts.image_emb[best]))
-                vis_k = visibility(k_idx[: cfg.top_k])
-                vis = float(vis_k[0])
+                vis_k = [visibility(int(k)) for k in k_idx[: cfg.top_k]]
+                vis = vis_k[0]
                 # the most lenient of the candidate viewpoints decides whether it is too small
-                if gate and vis_k.max() < cfg.min_visibility:
+                if gate and max(vis_k) < cfg.min_visibility:
                     continue
                 score = revise_score(disc_score, float(sp[best]), vis, cfg.weights)
                 oriented.append((c, k_idx, float(sp[best]), vis, score, disc_score))
@@ -281,8 +277,8 @@ class Estimator:
             misses[c.object_pos] = 0
             quality = pose.quality if pose is not None else 0.0
             final = score * (1.0 - cfg.quality_weight + cfg.quality_weight * quality)
-            ys, xs = np.nonzero(c.mask)
-            bbox = (int(xs.min()), int(ys.min()), int(xs.max() - xs.min() + 1), int(ys.max() - ys.min() + 1))
+            x0, y0, x1, y1 = mask_bounds(c.mask)
+            bbox = (x0, y0, x1 - x0, y1 - y0)
             instances.append(
                 Instance(ts.object_id, final, c.mask, bbox, pose, discovery_score=disc_score, patch_score=sp_best, visibility=vis)
             )
@@ -365,28 +361,30 @@ class Estimator:
 
 def _mask_depth(mask: np.ndarray, depth_mm: np.ndarray) -> tuple[float, float]:
     """(area px, median observed depth mm, 0 when none) of a mask (H, W) bool, read in its box."""
-    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
-    if len(rows) == 0:
+    bounds = mask_bounds(mask)
+    if bounds is None:
         return 0.0, 0.0
-    win = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
-    m = mask[win]
-    d = depth_mm[win][m]
+    x0, y0, x1, y1 = bounds
+    m = mask[y0:y1, x0:x1]
+    d = depth_mm[y0:y1, x0:x1][m]
     d = d[d > 0]
     return float(m.sum()), float(np.median(d)) if len(d) else 0.0
+
+
+def _template_visibility(area: float, depth: float, frame: Frame, ts: Any, k: int) -> float:
+    """Visible fraction of a mask (``area`` px, median depth ``depth`` mm) against template k of
+    ``ts``; 0 when the mask has no depth (``depth`` 0)."""
+    if depth <= 0:
+        return 0.0
+    return visibility_estimate(area, depth, float(frame.intrinsics.fx), float(ts.mask_area[k]),
+                               float(np.linalg.norm(ts.cam_from_model[k][:3, 3])), float(ts.K[0, 0]), ts.radius)
 
 
 def _max_visibility(mask: np.ndarray, frame: Frame, sets: Sequence[Any]) -> float:
     """The most lenient visibility estimate of a mask (H, W) bool: against the smallest template
     silhouette of any prompted object (0 when the mask has no depth)."""
     area, depth = _mask_depth(mask, frame.depth_mm)
-    if depth <= 0:
-        return 0.0
-    best = 0.0
-    for ts in sets:
-        k = int(np.argmin(ts.mask_area))
-        best = max(best, visibility_estimate(area, depth, float(frame.intrinsics.fx), float(ts.mask_area[k]),
-                                             float(np.linalg.norm(ts.cam_from_model[k][:3, 3])), float(ts.K[0, 0]), ts.radius))
-    return best
+    return max(_template_visibility(area, depth, frame, ts, int(np.argmin(ts.mask_area))) for ts in sets)
 
 
 def _dedup_poses(instances: list[Instance], by_id: dict, frac: float) -> list[Instance]:

@@ -32,16 +32,26 @@ class Crop:
         return self.rgb.shape[0] / self.window[2]
 
 
+def mask_bounds(mask: np.ndarray) -> tuple[int, int, int, int] | None:
+    """(x0, y0, x1, y1) of a mask (H, W) bool, x1 / y1 exclusive; None when the mask is empty.
+
+    Reads row and column ``any`` only (cheaper than ``nonzero`` on a full-frame mask)."""
+    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+    if len(rows) == 0:
+        return None
+    return int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1
+
+
 def crop_square(
     rgb: np.ndarray, mask: np.ndarray, size: int = 224, margin: float = 0.1, background: int = 0
 ) -> Crop:
     """Crop ``rgb`` (H, W, 3) uint8 around ``mask`` (H, W) bool and resize to (size, size)."""
     rgb = check_shape("rgb", rgb, (None, None, 3))
     mask = check_shape("mask", mask, rgb.shape[:2]).astype(bool, copy=False)
-    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
-    if len(rows) == 0:
+    bounds = mask_bounds(mask)
+    if bounds is None:
         raise ValueError("crop_square: mask is empty")
-    x_min, x_max, y_min, y_max = int(cols[0]), int(cols[-1]) + 1, int(rows[0]), int(rows[-1]) + 1
+    x_min, y_min, x_max, y_max = bounds
     side = float(max(x_max - x_min, y_max - y_min)) * (1.0 + margin)
     side = max(side, 2.0)
     cx, cy = (x_min + x_max) / 2.0, (y_min + y_max) / 2.0
