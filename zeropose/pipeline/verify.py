@@ -76,10 +76,7 @@ def refine_to_scene(cam_from_model: np.ndarray, scene_pts: np.ndarray, model_pts
 
     cuts = [cut_mm * f for f in (2.0, 1.5, 1.0, 0.7, 0.5, 0.5, 0.5, 0.5)]
     res = icp(np.asarray(scene_pts, np.float64), np.asarray(model_pts, np.float64), invert_transform(cam_from_model), cuts)
-    T = getattr(res, "target_from_source", None)
-    if T is None:
-        T = res.transform
-    return invert_transform(T)
+    return invert_transform(res.target_from_source)
 
 
 def verify_pose(
