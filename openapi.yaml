@@ -1176,6 +1176,12 @@ components:
           - type: integer
           - type: 'null'
           title: Num Faces
+        has_color:
+          anyOf:
+          - type: boolean
+          - type: 'null'
+          title: Has Color
+          description: 'Whether the CAD has colours or a texture (null: not recorded).'
         diameter_mm:
           anyOf:
           - type: number
@@ -1221,6 +1227,12 @@ components:
             format: date-time
           - type: 'null'
           title: Ready At
+        warnings:
+          items:
+            $ref: '#/components/schemas/ObjectWarning'
+          type: array
+          title: Warnings
+          description: What may make estimates of this object poor, with the fix (the object is still usable).
       type: object
       required:
       - id
@@ -1234,6 +1246,20 @@ components:
       - created_at
       - updated_at
       title: ObjectOut
+    ObjectWarning:
+      properties:
+        code:
+          type: string
+          title: Code
+          description: Stable machine-readable code, e.g. untextured_cad.
+        message:
+          type: string
+          title: Message
+      type: object
+      required:
+      - code
+      - message
+      title: ObjectWarning
     PoseOut:
       properties:
         R:

@@ -12,7 +12,10 @@ the ablations on the first ``--ablation-frames`` frames (alternating tabletop an
 next to DOR and the baseline re-scored on the same frames. Reports of every run land in
 ``benchmarks/.data/reports/``.
 
-Usage: python benchmarks/bop_synth.py [--frames 30] [--ablation-frames 4] [--templates 42] [--regen]
+The defaults of the pipeline were tuned on the seed-2024 set; ``--seed 7`` gives a held-out set of the
+same kind, for figures nobody tuned on.
+
+Usage: python benchmarks/bop_synth.py [--frames 30] [--ablation-frames 4] [--templates 42] [--seed 2024] [--regen]
 """
 
 from __future__ import annotations
@@ -40,15 +43,15 @@ IMAGES_PER_SCENE = 2
 SEED = 2024
 
 
-def _synth_configs(frames: int):
+def _synth_configs(frames: int, seed: int = SEED):
     """(tabletop config, bin config) whose scenes interleave into ``frames`` images."""
     from zeropose.synth import SceneConfig, SynthConfig
 
     n_scenes = math.ceil(frames / IMAGES_PER_SCENE)
     n_table, n_bin = (n_scenes + 1) // 2, n_scenes // 2
-    table_cfg = SynthConfig(num_scenes=n_table, images_per_scene=IMAGES_PER_SCENE, seed=SEED, detect_symmetry=True,
+    table_cfg = SynthConfig(num_scenes=n_table, images_per_scene=IMAGES_PER_SCENE, seed=seed, detect_symmetry=True,
                             scene=SceneConfig(mode="tabletop", instances_per_object=(1, 2), density=0.5))
-    bin_cfg = SynthConfig(num_scenes=max(1, n_bin), images_per_scene=IMAGES_PER_SCENE, seed=SEED + 1, detect_symmetry=True,
+    bin_cfg = SynthConfig(num_scenes=max(1, n_bin), images_per_scene=IMAGES_PER_SCENE, seed=seed + 1, detect_symmetry=True,
                           scene=SceneConfig(mode="bin", instances_per_object=(1, 2), density=1.2))
     return table_cfg, bin_cfg, n_bin
 
@@ -100,11 +103,11 @@ def _trim(folder: Path, frames: int) -> None:
     (folder / "test_targets_bop19.json").write_text(json.dumps([t for t in targets if (t["scene_id"], t["im_id"]) in keep], indent=1))
 
 
-def dataset(frames: int, regen: bool = False, renderer=None) -> Path:
+def dataset(frames: int, regen: bool = False, renderer=None, seed: int = SEED) -> Path:
     """The benchmark dataset folder (generated on first use, keyed by its settings)."""
     from zeropose.synth import generate_dataset
 
-    table_cfg, bin_cfg, n_bin = _synth_configs(frames)
+    table_cfg, bin_cfg, n_bin = _synth_configs(frames, seed)
     key_src = json.dumps({"table": table_cfg.to_dict(), "bin": bin_cfg.to_dict(), "frames": frames, "symmetries": "plain-only",
                           "meshes": {k: [p.name, p.stat().st_size] for k, p in MESHES.items()}}, sort_keys=True)
     folder = DATA / f"bop_synth-{hashlib.sha256(key_src.encode()).hexdigest()[:10]}"
@@ -141,6 +144,8 @@ def main() -> None:
     ap.add_argument("--ablation-frames", type=int, default=4)
     ap.add_argument("--templates", type=int, default=42)
     ap.add_argument("--regen", action="store_true", help="regenerate the dataset")
+    ap.add_argument("--seed", type=int, default=SEED, help=f"scene seed (default {SEED}: the development set "
+                    "every default was tuned on; any other seed gives a held-out set)")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args()
     if args.ablation_frames > args.frames:
@@ -152,7 +157,7 @@ def main() -> None:
     t_start = time.perf_counter()
     renderer = Renderer(mesh_cache=32)
     try:
-        folder = dataset(args.frames, args.regen, renderer)
+        folder = dataset(args.frames, args.regen, renderer, args.seed)
         t_data = time.perf_counter() - t_start
         base_cfg = EvalConfig(num_templates=args.templates, cache_dir=DATA / "cache", progress=not args.no_progress, gallery_frames=2)
         runs, wall = {}, {}

@@ -4,7 +4,9 @@ next to the baseline "global registration of the full CAD model cloud against th
 
 Frame: the real YCB-V frame 000001 (640x480, depth 0.1 mm). Objects: the shared real meshes,
 topped up with procedural parts to reach 8. Accuracy of both methods: benchmarks/bop_synth.py.
-Usage: python benchmarks/estimate.py [--repeats 3]
+Each object count is timed in-process and, with ``--workers N`` (default 2, 0 = skip), with the
+per-candidate pose searches in N worker processes (same instances, same bits).
+Usage: python benchmarks/estimate.py [--repeats 3] [--workers 2]
 """
 
 from __future__ import annotations
@@ -40,10 +42,12 @@ def _objects(renderer, n_max: int = 8):
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--workers", type=int, default=2, help="worker processes of the second DOR column (0: skip it)")
     args = ap.parse_args()
     from zeropose.geometry import backproject
     from zeropose.io import read_depth, read_rgb
     from zeropose.pipeline import Estimator, Frame
+    from zeropose.pipeline.workers import WorkerPool
     from zeropose.registration import RegistrationConfig, global_registration_baseline
     from zeropose.render import Renderer
 
@@ -57,17 +61,27 @@ def main() -> None:
     print(f"onboarded {len(sets)} objects in {time.perf_counter() - t0:.1f} s (not part of the per-frame figures)")
     est = Estimator()
     est.estimate(frame, sets[:1])  # warm: imports, caches
+    pool = WorkerPool(args.workers) if args.workers > 0 else None
+    par = None
+    if pool is not None:
+        pool.start()
+        par = Estimator(visual=est.visual_backend, proposals=est.proposal_backend, workers=pool)
+        par.estimate(frame, sets[:1])
     scene = backproject(frame.depth_mm, frame.K)
     rows = []
-    for n in (1, 3, 8):
-        sub = sets[:n]
+
+    def timed(estimator, sub):
         stages = {k: [] for k in ("discovery", "orientation", "registration", "total")}
-        inst = 0
+        r = None
         for _ in range(args.repeats):
-            r = est.estimate(frame, sub)
+            r = estimator.estimate(frame, sub)
             for k in stages:
                 stages[k].append(getattr(r.timings, k))
-            inst = len(r.instances)
+        return {k: float(np.median(v)) for k, v in stages.items()}, r
+
+    for n in (1, 3, 8):
+        sub = sets[:n]
+        med, r = timed(est, sub)
         base = []
         for _ in range(args.repeats):
             tb = time.perf_counter()
@@ -77,12 +91,25 @@ def main() -> None:
                 except ValueError:
                     pass
             base.append(time.perf_counter() - tb)
-        med = {k: float(np.median(v)) for k, v in stages.items()}
         b = float(np.median(base))
-        rows.append(dict(objects=n, instances=inst, discovery=med["discovery"], orientation=med["orientation"],
-                         registration=med["registration"], total=med["total"], baseline_total=b, speedup_vs_baseline=b / med["total"]))
-    print("seconds per 640x480 frame (median of repeats); baseline = global registration per prompted object")
-    print(table(rows, ["objects", "instances", "discovery", "orientation", "registration", "total", "baseline_total", "speedup_vs_baseline"]))
+        row = dict(objects=n, instances=len(r.instances), discovery=med["discovery"], orientation=med["orientation"],
+                   registration=med["registration"], total=med["total"], baseline_total=b, speedup_vs_baseline=b / med["total"])
+        if par is not None:
+            pmed, pr = timed(par, sub)
+            same = len(pr.instances) == len(r.instances) and all(
+                a.object_id == b_.object_id and np.array_equal(a.pose.cam_from_model, b_.pose.cam_from_model)
+                for a, b_ in zip(r.instances, pr.instances) if a.pose is not None and b_.pose is not None)
+            row.update({f"registration_w{args.workers}": pmed["registration"], f"total_w{args.workers}": pmed["total"],
+                        "x_in_process": med["total"] / pmed["total"], "same_poses": same})
+        rows.append(row)
+    if pool is not None:
+        pool.close()
+    cols = ["objects", "instances", "discovery", "orientation", "registration", "total", "baseline_total", "speedup_vs_baseline"]
+    if par is not None:
+        cols += [f"registration_w{args.workers}", f"total_w{args.workers}", "x_in_process", "same_poses"]
+    print("seconds per 640x480 frame (median of repeats); baseline = global registration per prompted object"
+          + (f"; _w{args.workers}: pose searches in {args.workers} worker processes" if par is not None else ""))
+    print(table(rows, cols))
     print(f"peak RSS: {peak_rss_mb():.0f} MB; target: <= 1.5 s per frame for 3 objects")
 
 

@@ -48,8 +48,13 @@ def _onboard(args) -> int:
         "object_id": res.templates.object_id, "output": str(out), "templates": res.templates.num_templates,
         "units": model.units, "units_inferred": model.units_inferred, "units_reason": model.units_reason,
         "diameter_mm": round(model.info.diameter, 3), "models_info": model.info.to_bop(),
+        "has_color": bool(model.has_color),
         "timings_s": {k: round(v, 3) for k, v in vars(res.timings).items()},
     }, indent=2))
+    if not model.has_color and args.visual == "handcrafted":
+        print("warning: the model has no colours or texture, so its templates are grey; the weight-free 'handcrafted' "
+              "backend then tells it from clutter poorly. Use a model with vertex colours or its texture image, or "
+              "--visual dinov2 with its weights.", file=sys.stderr)
     return 0
 
 
@@ -79,8 +84,9 @@ def _estimate(args) -> int:
         cfg = cfg.with_overrides(score_threshold=args.score_threshold)
     from zeropose.discovery import create_proposal_backend
 
-    est = Estimator(cfg, visual=_visual(args.visual), proposals=create_proposal_backend(args.proposals, **_backend_kwargs(args.proposals)))
-    result = est.estimate(frame, sets)
+    with Estimator(cfg, visual=_visual(args.visual), proposals=create_proposal_backend(args.proposals, **_backend_kwargs(args.proposals)),
+                   workers=args.workers) as est:
+        result = est.estimate(frame, sets)
     print(json.dumps(result_to_json(result, include_masks=args.masks), indent=2))
     if args.overlay:
         from PIL import Image
@@ -135,6 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--score-threshold", type=float, default=None)
     e.add_argument("--masks", action="store_true", help="include RLE masks in the JSON")
     e.add_argument("--overlay", default=None, help="write an overlay PNG here")
+    e.add_argument("--workers", type=int, default=0, help="worker processes for the pose searches (0: in this process)")
     e.set_defaults(fn=_estimate)
 
     b = sub.add_parser("backends", help="list the backends and whether each is usable here")

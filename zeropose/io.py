@@ -69,7 +69,9 @@ def result_to_json(result, include_masks: bool = True) -> dict:
             T = inst.pose.cam_from_model
             d.update(
                 R=T[:3, :3].round(8).tolist(), t_mm=T[:3, 3].round(4).tolist(), cam_from_model=T.round(8).tolist(),
-                depth_fit=round(inst.pose.depth_fit, 4), chamfer_mm=round(inst.pose.chamfer_mm, 3),
+                depth_fit=round(inst.pose.depth_fit, 4), silhouette_fit=round(inst.pose.silhouette_fit, 4),
+                mask_coverage=round(inst.pose.mask_coverage, 4), quality=round(inst.pose.quality, 4),
+                chamfer_mm=round(inst.pose.chamfer_mm, 3),
                 depth_fit_tol_mm=inst.pose.depth_fit_tol_mm, template_index=inst.pose.template_index,
                 viewpoint_candidates=list(inst.pose.viewpoint_candidates),
             )

@@ -46,7 +46,7 @@ async def create_object(
     response.headers["Location"] = f"/v1/objects/{obj.id}"
     if not created:
         response.status_code = status.HTTP_200_OK
-    return ObjectCreated(object=object_out(obj, job), job=job_out(job), created=created)
+    return ObjectCreated(object=object_out(obj, job, services.settings.visual_backend), job=job_out(job), created=created)
 
 
 @router.get("", response_model=ObjectList, dependencies=[Depends(require("onboard", "estimate"))],
@@ -61,14 +61,14 @@ def list_objects(
 ) -> ObjectList:
     rows, total = services.objects.list(name=name, external_id=external_id, status=status_, limit=limit, offset=offset)
     nxt = offset + len(rows) if offset + len(rows) < total else None
-    return ObjectList(items=[object_out(o, j) for o, j in rows], total=total, limit=limit, offset=offset, next_offset=nxt)
+    return ObjectList(items=[object_out(o, j, services.settings.visual_backend) for o, j in rows], total=total, limit=limit, offset=offset, next_offset=nxt)
 
 
 @router.get("/{object_id}", response_model=ObjectOut, dependencies=[Depends(require("onboard", "estimate"))],
             responses=problem_responses(401, 403, 404, 422), summary="Get one object")
 def get_object(object_id: ObjectId, services: ServicesDep) -> ObjectOut:
     obj, job = services.objects.get(object_id)
-    return object_out(obj, job)
+    return object_out(obj, job, services.settings.visual_backend)
 
 
 @router.delete("/{object_id}", status_code=status.HTTP_204_NO_CONTENT, dependencies=[Depends(require("onboard"))],

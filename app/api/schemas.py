@@ -43,6 +43,11 @@ class BackendInfo(BaseModel):
     version: str
 
 
+class ObjectWarning(BaseModel):
+    code: str = Field(description="Stable machine-readable code, e.g. untextured_cad.")
+    message: str
+
+
 class ObjectOut(BaseModel):
     id: str
     name: str | None = None
@@ -58,6 +63,7 @@ class ObjectOut(BaseModel):
     units_inferred: bool
     units_reason: str | None = None
     num_faces: int | None = None
+    has_color: bool | None = Field(None, description="Whether the CAD has colours or a texture (null: not recorded).")
     diameter_mm: float | None = None
     models_info: dict[str, Any] | None = Field(None, description="BOP models_info entry (mm).")
     num_templates: int | None = None
@@ -67,6 +73,8 @@ class ObjectOut(BaseModel):
     created_at: dt.datetime
     updated_at: dt.datetime
     ready_at: dt.datetime | None = None
+    warnings: list[ObjectWarning] = Field(default_factory=list, description="What may make estimates of this object "
+                                          "poor, with the fix (the object is still usable).")
 
 
 class ObjectCreated(BaseModel):

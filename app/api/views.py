@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from app.api.schemas import BackendInfo, ErrorInfo, JobOut, ObjectOut, Progress
+from app.api.schemas import BackendInfo, ErrorInfo, JobOut, ObjectOut, ObjectWarning, Progress
 from app.db.models import CadObject, Job
 
 
@@ -17,7 +17,9 @@ def job_out(job: Job) -> JobOut:
     )
 
 
-def object_out(obj: CadObject, job: Job | None) -> ObjectOut:
+def object_out(obj: CadObject, job: Job | None, default_visual_backend: str = "handcrafted") -> ObjectOut:
+    """The object's resource; ``default_visual_backend``: the one this server onboards with (judges a
+    pending object's warnings)."""
     return ObjectOut(
         id=obj.id, name=obj.name, external_id=obj.external_id, status=obj.status,  # type: ignore[arg-type]
         file_name=obj.file_name, file_type=obj.file_type, file_sha256=obj.file_sha256, file_size=obj.file_size,
@@ -27,5 +29,18 @@ def object_out(obj: CadObject, job: Job | None) -> ObjectOut:
         visual_backend=BackendInfo(name=obj.visual_backend, version=obj.visual_version or "")
         if obj.visual_backend else None,
         version=obj.version, job=job_out(job) if job is not None else None, created_at=obj.created_at,
-        updated_at=obj.updated_at, ready_at=obj.ready_at,
+        updated_at=obj.updated_at, ready_at=obj.ready_at, has_color=obj.has_color, warnings=object_warnings(obj, default_visual_backend),
     )
+
+
+def object_warnings(obj: CadObject, default_visual_backend: str = "handcrafted") -> list[ObjectWarning]:
+    """Known causes of poor estimates for this object (templates made, or to be made, with
+    ``obj.visual_backend``, else ``default_visual_backend``)."""
+    out = []
+    if obj.has_color is False and (obj.visual_backend or default_visual_backend) == "handcrafted":
+        out.append(ObjectWarning(code="untextured_cad", message=(
+            "the model has no colours or texture, so its templates are grey: the weight-free 'handcrafted' visual "
+            "backend then tells the object from clutter poorly (on real YCB-V frames the grey cracker box scored below "
+            "clutter and was not found). Upload a model with vertex colours or its texture image, or serve with the "
+            "'dinov2' visual backend (ZEROPOSE_VISUAL_BACKEND=dinov2 and its weights file), then re-onboard.")))
+    return out

@@ -73,6 +73,7 @@ class CadObject(Base):
     units_inferred: Mapped[bool] = mapped_column(Boolean, default=False)
     units_reason: Mapped[str | None] = mapped_column(Text)
     num_faces: Mapped[int | None] = mapped_column(Integer)
+    has_color: Mapped[bool | None] = mapped_column(Boolean)  # colours or a texture; None: not recorded
     content_hash: Mapped[str | None] = mapped_column(String(64))
     diameter_mm: Mapped[float | None] = mapped_column(Float)
     models_info: Mapped[dict[str, Any] | None] = mapped_column(JSON)

@@ -65,7 +65,8 @@ class ObjectService:
             file_name=PurePath(file_name).name[:255] if file_name else None, file_type=file_type, file_sha256=sha,
             file_size=len(data), options=options, units_requested=units, units=str(model.units),
             units_inferred=bool(model.units_inferred), units_reason=str(model.units_reason or "") or None,
-            num_faces=int(model.num_faces), content_hash=str(model.content_hash), diameter_mm=float(info.diameter),
+            num_faces=int(model.num_faces), has_color=bool(model.has_color), content_hash=str(model.content_hash),
+            diameter_mm=float(info.diameter),
             models_info=_jsonable(info.to_bop()), source_blob=key, templates_blob=None, version=0,
             created_at=now, updated_at=now,
         )

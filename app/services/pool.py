@@ -68,10 +68,12 @@ def backend_label(backend: Any) -> dict[str, str]:
 class EstimatorPool:
     """N estimators sharing one visual backend (thread-safe ``embed``), one proposal backend each."""
 
-    def __init__(self, estimators: list[Any], visual: Any, queue_size: int, metrics: Metrics | None = None) -> None:
+    def __init__(self, estimators: list[Any], visual: Any, queue_size: int, metrics: Metrics | None = None,
+                 workers: Any = None) -> None:
         if not estimators:
             raise ValueError("the pool needs at least one estimator")
         self.visual = visual
+        self.workers = workers  # the estimators' shared WorkerPool (closed with the pool), or None
         self.size = len(estimators)
         self.queue_size = queue_size
         self.metrics = metrics
@@ -95,11 +97,17 @@ class EstimatorPool:
 
         t0 = time.perf_counter()
         visual = visual if visual is not None else build_visual_backend(settings)
+        workers = None
+        if settings.registration_workers > 0:
+            from zeropose.pipeline.workers import WorkerPool
+
+            workers = WorkerPool(settings.registration_workers)
+            workers.start()
         estimators = [
-            Estimator(PipelineConfig(), visual=visual, proposals=build_proposal_backend(settings))
+            Estimator(PipelineConfig(), visual=visual, proposals=build_proposal_backend(settings), workers=workers)
             for _ in range(settings.pool_size)
         ]
-        pool = cls(estimators, visual, settings.queue_size, metrics)
+        pool = cls(estimators, visual, settings.queue_size, metrics, workers=workers)
         pool.warm_up()
         log.info("estimator pool ready", extra={"pool_size": pool.size, "load_s": round(time.perf_counter() - t0, 3),
                                                 **{f"visual_{k}": v for k, v in backend_label(visual).items()}})
@@ -203,3 +211,5 @@ class EstimatorPool:
         with self._lock:
             self._closed = True
         self._executor.shutdown(wait=True, cancel_futures=True)
+        if self.workers is not None:
+            self.workers.close()

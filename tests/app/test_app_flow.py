@@ -156,3 +156,21 @@ def test_slow_estimate_is_504(ready_app, monkeypatch):
     monkeypatch.setattr(services, "settings", services.settings.model_copy(update={"request_timeout_s": 0.001}))
     rgb, depth, K = _small_frame()
     assert_problem(estimate(client, keys["estimate"], rgb, depth, {"K": K, "depth_scale": 0.1}), 504, "timeout")
+
+
+def test_untextured_cad_is_flagged_with_the_fix(ready_app):
+    import trimesh
+
+    client, keys, _ = ready_app
+    grey = trimesh.creation.box(extents=(70.0, 40.0, 25.0)).export(file_type="ply")
+    r = upload(client, keys["onboard"], grey, name="grey", file_name="grey.ply", options={"num_templates": 6})
+    assert r.status_code == 202, r.text
+    obj = r.json()["object"]
+    assert obj["has_color"] is False
+    assert [w["code"] for w in obj["warnings"]] == ["untextured_cad"]
+    assert "dinov2" in obj["warnings"][0]["message"] and "texture" in obj["warnings"][0]["message"]
+    coloured = upload(client, keys["onboard"], box_ply(seed=11), name="coloured", file_name="c.ply",
+                      options={"num_templates": 6}).json()["object"]
+    assert coloured["has_color"] is True and coloured["warnings"] == []
+    listed = client.get("/v1/objects", headers=auth(keys["onboard"]), params={"name": "grey"}).json()["items"]
+    assert listed[0]["warnings"] == obj["warnings"]

@@ -140,6 +140,20 @@ def test_pool_admits_size_plus_queue_then_503_and_times_out():
     pool.close()
 
 
+def test_pool_shares_one_set_of_registration_workers_and_closes_it(tmp_path):
+    settings = Settings(data_dir=tmp_path, registration_workers=1, pool_size=2)
+    pool = EstimatorPool.build(settings)
+    workers = pool.workers
+    assert workers is not None and workers.processes == 1
+    assert all(e._workers is workers for e in pool._estimators)
+    pool.close()
+    with pytest.raises(RuntimeError, match="closed"):
+        workers.map(abs, [-1])
+    plain = EstimatorPool.build(Settings(data_dir=tmp_path))
+    assert plain.workers is None
+    plain.close()
+
+
 # -- images --------------------------------------------------------------------------------------
 def test_depth_png_and_npy_round_trip_exactly():
     rng = np.random.default_rng(1)

@@ -3,27 +3,10 @@
 import numpy as np
 import pytest
 
-from scenes import add_depth_noise, build_scene, object_a, object_b
+from scenes import add_depth_noise
 
 from zeropose.geometry import rotation_angle_deg
-from zeropose.mesh import load_mesh
-from zeropose.onboarding import OnboardingConfig, onboard
 from zeropose.pipeline import BackendMismatchError, Estimator, Frame, PipelineConfig, draw_overlay
-from zeropose.render import Renderer
-
-
-@pytest.fixture(scope="module")
-def world():
-    ren = Renderer()
-    sets = []
-    for oid, mesh in (("A", object_a()), ("B", object_b())):
-        model = load_mesh(mesh.export(file_type="ply"), units="mm", file_type="ply")
-        sets.append(onboard(model, OnboardingConfig(num_templates=42), object_id=oid, renderer=ren))
-    models, poses, ids, K = build_scene()
-    scene = ren.render_scene(models, poses, K, (640, 480), shading="lit", light_intensity=2.0)
-    ren.close()
-    truth = [(oid, T) for oid, T in zip(ids, poses) if oid is not None]
-    return sets, scene, truth, K
 
 
 @pytest.fixture(scope="module")

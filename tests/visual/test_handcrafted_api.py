@@ -113,6 +113,17 @@ def test_chunking_does_not_change_results():
     np.testing.assert_array_equal(a.patches, b.patches)
 
 
+def test_threaded_chunks_give_the_serial_bits():
+    crops, masks = batch(range(7))
+    serial = HandcraftedBackend(batch_chunk=2, threads=1).embed(crops, masks)
+    threaded = HandcraftedBackend(batch_chunk=2, threads=3).embed(crops, masks)
+    np.testing.assert_array_equal(serial.image, threaded.image)
+    np.testing.assert_array_equal(serial.patches, threaded.patches)
+    np.testing.assert_array_equal(serial.patch_valid, threaded.patch_valid)
+    with pytest.raises(ValueError, match="threads"):
+        HandcraftedBackend(threads=0)
+
+
 def test_thread_safe(backend):
     crops, masks = batch(range(4))
     ref = backend.embed(crops, masks)

@@ -6,7 +6,7 @@ import threading
 import time
 import weakref
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any, Iterator, Sequence
 
 import numpy as np
 
@@ -23,9 +23,11 @@ from zeropose.pipeline.fit import depth_fit, pose_model, silhouette_support
 from zeropose.pipeline.verify import verify_pose
 from zeropose.pipeline.frame import Frame
 from zeropose.pipeline.results import FrameResult, Instance, PoseEstimate, StageTimings
+from zeropose.pipeline.search import SearchResult, SearchTask, search_pose
+from zeropose.pipeline.workers import WorkerPool
 from zeropose.registration.embedding import compute_geometric_embedding
 from zeropose.registration.errors import RegistrationError
-from zeropose.registration.register import prepare_scene, register
+from zeropose.registration.register import register
 from zeropose.render.crop import crop_square, mask_bounds
 
 
@@ -60,8 +62,14 @@ class Estimator:
     ablation), under a lock.
     """
 
-    def __init__(self, config: PipelineConfig | None = None, *, visual: Any = None, proposals: Any = None) -> None:
+    def __init__(self, config: PipelineConfig | None = None, *, visual: Any = None, proposals: Any = None,
+                 workers: WorkerPool | int | None = None) -> None:
         self.config = config or PipelineConfig()
+        # candidates' pose searches in worker processes: a shared WorkerPool, or a count for a
+        # pool of our own (closed by close()); None / 0: in this process, one after the other
+        self._owns_workers = isinstance(workers, int) and not isinstance(workers, bool) and workers > 0
+        self._workers: WorkerPool | None = WorkerPool(workers) if self._owns_workers else (
+            workers if isinstance(workers, WorkerPool) else None)
         if visual is None:
             from zeropose.visual import create_visual_backend
 
@@ -76,6 +84,17 @@ class Estimator:
         self._full_cache: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
         self._patch_cache: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
         self._lock = threading.Lock()
+
+    def close(self) -> None:
+        """Stop the worker processes this estimator started (a shared pool is left alone)."""
+        if self._owns_workers and self._workers is not None:
+            self._workers.close()
+
+    def __enter__(self) -> "Estimator":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
 
     @property
     def backends(self) -> dict:
@@ -265,11 +284,20 @@ class Estimator:
         t2 = time.perf_counter()
         instances = []
         misses: dict[int, int] = {}
-        for c, k_idx, sp_best, vis, score, disc_score in oriented:
+        tasks: list[Any] = [None] * len(oriented)
+        searched: Iterator[Any] = iter([None] * len(oriented))
+        if self._workers is not None and cfg.viewpoint_filtering and len(oriented) > 1:
+            # every search goes to the workers at once and each pose is verified here as soon as
+            # its search is back (searches the miss rule below skips are computed and dropped:
+            # the instances are the same bits as in-process)
+            tasks = [self._search_task(frame, o[0], sets[o[0].object_pos], o[1], cfg) for o in oriented]
+            searched = self._workers.imap(search_pose, tasks)
+        for n, (c, k_idx, sp_best, vis, score, disc_score) in enumerate(oriented):
+            found = next(searched)
             if misses.get(c.object_pos, 0) >= cfg.max_misses_per_object:
                 continue
             ts = sets[c.object_pos]
-            pose = self._register(frame, c, ts, k_idx, cfg)
+            pose = self._register(frame, c, ts, k_idx, cfg, tasks[n], found)
             rejected = pose is None or pose.quality < cfg.min_quality
             if rejected and masks is None:  # given masks are objects by the caller's word: keep them
                 misses[c.object_pos] = misses.get(c.object_pos, 0) + 1
@@ -291,49 +319,30 @@ class Estimator:
         )
         return FrameResult(tuple(instances), timings, self.backends, n_props)
 
-    @staticmethod
-    def _priors(pts: np.ndarray, ts: Any, batch: list[int]) -> list[np.ndarray]:
-        """Orientation priors: each template's rotation, placed at the scene points' median."""
-        centroid = np.median(pts, axis=0).astype(np.float64)
-        out = []
-        for k in batch:
-            emb = ts.geometric[k]
-            R = ts.cam_from_model[k][:3, :3]
-            model_centroid = np.asarray(emb.fine_points, np.float64).mean(axis=0) / emb.scale
-            T = np.eye(4)
-            T[:3, :3] = R
-            T[:3, 3] = centroid - R @ model_centroid
-            out.append(T)
-        return out
+    def _search_task(self, frame: Frame, c: _Candidate, ts: Any, k_idx: np.ndarray, cfg: PipelineConfig) -> SearchTask:
+        """The candidate's pose search: its lifted points against its best templates."""
+        pts = _subsample(backproject(frame.depth_mm, frame.K, c.mask), cfg.max_scene_points, cfg.seed)
+        budget = max(cfg.top_k, min(cfg.max_candidates, len(k_idx)))
+        ks = tuple(int(k) for k in k_idx[:budget])
+        rotations = np.stack([ts.cam_from_model[k][:3, :3] for k in ks]).astype(np.float64) if cfg.orientation_prior else None
+        good = cfg.good_chamfer_voxels * cfg.registration.fine_voxel * (ts.radius if cfg.registration.normalize else 1.0)
+        return SearchTask(pts, float(ts.radius), ks, tuple(ts.geometric[k] for k in ks), rotations, float(good),
+                          cfg.top_k, cfg.registration)
 
-    def _register(self, frame: Frame, c: _Candidate, ts: Any, k_idx: np.ndarray, cfg: PipelineConfig) -> PoseEstimate | None:
-        pts = backproject(frame.depth_mm, frame.K, c.mask)
-        pts = _subsample(pts, cfg.max_scene_points, cfg.seed)
+    def _register(self, frame: Frame, c: _Candidate, ts: Any, k_idx: np.ndarray, cfg: PipelineConfig,
+                  task: SearchTask | None = None, searched: SearchResult | None = None) -> PoseEstimate | None:
+        """Pose of one candidate (``searched``: its search, already run by the workers), verified."""
         if not cfg.viewpoint_filtering:
+            pts = _subsample(backproject(frame.depth_mm, frame.K, c.mask), cfg.max_scene_points, cfg.seed)
             try:
                 res = register(pts, [self._full_model_embedding(ts, cfg)], ts.radius, cfg.registration)
             except RegistrationError:
                 return None
             chosen = int(k_idx[0])
         else:
-            res, chosen = None, int(k_idx[0])
-            good = cfg.good_chamfer_voxels * cfg.registration.fine_voxel * (ts.radius if cfg.registration.normalize else 1.0)
-            budget = max(cfg.top_k, min(cfg.max_candidates, len(k_idx)))
-            try:
-                scene = prepare_scene(pts, ts.radius, cfg.registration)  # shared by every batch
-            except RegistrationError:
-                return None
-            for start in range(0, budget, cfg.top_k):
-                batch = [int(k) for k in k_idx[start : min(start + cfg.top_k, budget)]]
-                priors = self._priors(pts, ts, batch) if cfg.orientation_prior else None
-                try:
-                    r = register(scene, [ts.geometric[k] for k in batch], ts.radius, cfg.registration, initial_cam_from_model=priors)
-                except RegistrationError:
-                    break
-                if res is None or r.chamfer_mm < res.chamfer_mm:
-                    res, chosen = r, batch[r.best_index]
-                if res.chamfer_mm <= good:
-                    break
+            task = task if task is not None else self._search_task(frame, c, ts, k_idx, cfg)
+            searched = searched if searched is not None else search_pose(task)
+            pts, res, chosen = task.scene_points, searched.registration, searched.template
             if res is None:
                 return None
         tol = max(cfg.depth_fit_tol_mm, cfg.depth_fit_tol_frac * ts.diameter)

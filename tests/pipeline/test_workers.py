@@ -1,0 +1,83 @@
+"""Worker processes for the pose searches: same bits as in-process, robust to a dying worker."""
+
+import os
+import signal
+
+import numpy as np
+import pytest
+
+from zeropose.pipeline.workers import WorkerPool
+
+
+def _square(x: int) -> int:
+    return x * x
+
+
+def _pid(_: int) -> int:
+    return os.getpid()
+
+
+def _die(_: int) -> int:
+    if os.getpid() != _PARENT:  # a worker: killed mid-task (as by the OOM killer)
+        os.kill(os.getpid(), signal.SIGKILL)
+    return -1
+
+
+_PARENT = os.getpid()
+
+
+@pytest.fixture(scope="module")
+def pool():
+    with WorkerPool(2) as p:
+        p.start()
+        yield p
+
+
+def test_map_keeps_order_and_runs_in_other_processes(pool):
+    assert pool.map(_square, range(7)) == [x * x for x in range(7)]
+    assert list(pool.imap(_square, [3, 1])) == [9, 1]
+    assert pool.map(_square, []) == []
+    assert os.getpid() not in set(pool.map(_pid, range(4)))
+
+
+def test_a_dying_worker_does_not_fail_the_call_and_the_pool_recovers():
+    with WorkerPool(1) as p:
+        assert p.map(_die, [0, 1]) == [-1, -1]  # finished in-process
+        assert p.map(_square, [4]) == [16]  # a fresh pool for the next call
+        assert os.getpid() not in set(p.map(_pid, [0]))
+
+
+def test_closed_pool_and_bad_size():
+    p = WorkerPool(1)
+    p.close()
+    with pytest.raises(RuntimeError, match="closed"):
+        p.map(_square, [1])
+    with pytest.raises(ValueError, match="processes"):
+        WorkerPool(0)
+
+
+def test_estimator_with_workers_gives_the_in_process_bits(world, pool):
+    from zeropose.pipeline import Estimator, Frame, PipelineConfig
+
+    sets, scene, truth, K = world
+    frame = Frame.create(scene.rgb, scene.depth, K, 1.0)
+    serial = Estimator(PipelineConfig()).estimate(frame, sets)
+    est = Estimator(PipelineConfig(), workers=pool)
+    parallel = est.estimate(frame, sets)
+    est.close()  # a shared pool stays open
+    assert pool.map(_square, [2]) == [4]
+    assert len(serial.instances) == len(parallel.instances) >= len(truth)
+    for a, b in zip(serial.instances, parallel.instances):
+        assert a.object_id == b.object_id and a.score == b.score
+        assert np.array_equal(a.pose.cam_from_model, b.pose.cam_from_model)
+        assert a.pose.depth_fit == b.pose.depth_fit and a.pose.template_index == b.pose.template_index
+
+
+def test_estimator_owns_a_pool_it_was_given_a_count_for():
+    from zeropose.pipeline import Estimator
+
+    with Estimator(workers=1) as est:
+        assert est._workers is not None and est._workers.processes == 1
+    with pytest.raises(RuntimeError, match="closed"):
+        est._workers.map(_square, [1])
+    assert Estimator(workers=0)._workers is None
