@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from zeropose.discovery.association import Association, associate
+from zeropose.discovery.association import Association, associate, frame_baseline
 
 
 def _unit(x: np.ndarray) -> np.ndarray:
@@ -86,3 +86,38 @@ def test_rejects_bad_inputs():
         associate(np.zeros((1, 4), np.float32), [])
     with pytest.raises(ValueError, match="NaN"):
         associate(np.full((1, 4), np.nan, np.float32), t)
+
+
+# -- frame baseline (id ranking beyond the paper) -------------------------------------------------
+def _assoc_from_scores(scores: np.ndarray) -> Association:
+    m = len(scores)
+    return Association(np.argmax(scores, 1), np.zeros(m, np.int64), scores.max(1), scores.astype(np.float32),
+                       np.zeros(scores.shape, np.int64))
+
+
+def test_frame_ranking_is_invariant_to_an_objects_score_offset():
+    rng = np.random.default_rng(3)
+    scores = rng.uniform(0.5, 0.9, (20, 4)).astype(np.float32)
+    shifted = scores.copy()
+    shifted[:, 2] += 0.07  # object 2 resembles everything a bit more (plain, grey templates)
+    a, b = _assoc_from_scores(scores), _assoc_from_scores(shifted)
+    ba, bb = frame_baseline(a.object_scores), frame_baseline(b.object_scores)
+    np.testing.assert_allclose(bb - ba, [0, 0, 0.07, 0], atol=1e-6)
+    for i in range(20):
+        assert list(a.ranked_objects(i, ba)) == list(b.ranked_objects(i, bb))
+
+
+def test_an_object_that_resembles_everything_does_not_claim_the_others_instance():
+    # object 1 scores 0.80 against all clutter; proposal 0 is object 0 (0.85, object 1 scores 0.86 there)
+    scores = np.full((10, 2), [0.60, 0.80], np.float32)
+    scores[0] = [0.85, 0.86]
+    a = _assoc_from_scores(scores)
+    assert a.ranked_objects(0)[0] == 1  # raw cosine: the attractor wins
+    assert a.ranked_objects(0, frame_baseline(a.object_scores))[0] == 0
+
+
+def test_frame_baseline_needs_enough_proposals_and_a_matrix():
+    assert frame_baseline(np.ones((7, 3))) is None
+    assert frame_baseline(np.ones((8, 3))).shape == (3,)
+    with pytest.raises(ValueError, match=r"\(M, N\)"):
+        frame_baseline(np.ones(5))

@@ -33,9 +33,32 @@ class Association:
     def num_proposals(self) -> int:
         return int(self.object_index.shape[0])
 
-    def ranked_objects(self, proposal: int) -> np.ndarray:
-        """Object indices for one proposal, best first (N,) int64 (ties: lower index first)."""
-        return np.argsort(-self.object_scores[proposal], kind="stable").astype(np.int64)
+    def ranked_objects(self, proposal: int, baseline: np.ndarray | None = None) -> np.ndarray:
+        """Object indices for one proposal, best first (N,) int64 (ties: lower index first);
+        ranked by ``object_scores - baseline`` when a baseline (N,) is given (see
+        :func:`frame_baseline`)."""
+        s = self.object_scores[proposal]
+        if baseline is not None:
+            s = s - baseline
+        return np.argsort(-s, kind="stable").astype(np.int64)
+
+
+def frame_baseline(object_scores: np.ndarray, min_proposals: int = 8) -> np.ndarray | None:
+    """Each object's typical score against this frame's proposals: the median over proposals
+    of ``object_scores`` (M, N) float, (N,) float32; None with fewer than ``min_proposals``.
+
+    Beyond the paper. Most proposals of a frame are clutter or other objects, so the median is
+    how much an object resembles arbitrary stuff under this frame's light and sensor. An
+    object whose templates resemble everything (plain, grey, dark) has a high baseline; ranking
+    a proposal's ids by ``score - baseline`` stops such an object from claiming the proposals of
+    the others, while the score threshold still applies to the raw cosine.
+    """
+    s = np.asarray(object_scores, dtype=np.float32)
+    if s.ndim != 2:
+        raise ValueError(f"object_scores must have shape (M, N), got {s.shape}")
+    if s.shape[0] < min_proposals:
+        return None
+    return np.median(s, axis=0).astype(np.float32)
 
 
 def _l2_normalise(x: np.ndarray) -> np.ndarray:

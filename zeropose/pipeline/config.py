@@ -13,6 +13,12 @@ class PipelineConfig:
     """Knobs of Discovery -> Orientation -> Registration.
 
     score_threshold: minimum image-level cosine for a proposal to get an object id.
+    id_ranking: how a proposal's candidate ids are ordered: "raw" (the paper: by cosine) or
+      "frame" (beyond the paper: by cosine minus the object's median cosine over this frame's
+      proposals, :func:`~zeropose.discovery.association.frame_baseline`, so an object that
+      resembles everything does not claim the others' instances; the threshold still applies
+      to the raw cosine). Measured on bop_synth (30 frames, 4 objects): AR 0.538 -> 0.612 on the
+      development set, 0.499 -> 0.609 on the held-out seed-7 set.
     nms_iou: mask NMS threshold (the paper: 0.25). suppress_parts: beyond the paper, a proposal
       lying more than this fraction inside a better-scored one is dropped as a part (1 = off).
     nms_stage: "discovery" (the paper: NMS on the association score) or "revised" (after
@@ -48,6 +54,7 @@ class PipelineConfig:
     visual_backend: str = "handcrafted"
     proposal_backend: str = "rgbd"
     score_threshold: float = 0.7
+    id_ranking: str = "frame"
     nms_iou: float = 0.25
     suppress_parts: float = 0.7
     nms_stage: str = "revised"
@@ -83,6 +90,8 @@ class PipelineConfig:
             raise ValueError(f"nms_iou must be in [0, 1], got {self.nms_iou}")
         if self.nms_stage not in ("discovery", "revised"):
             raise ValueError(f"nms_stage must be 'discovery' or 'revised', got {self.nms_stage!r}")
+        if self.id_ranking not in ("raw", "frame"):
+            raise ValueError(f"id_ranking must be 'raw' or 'frame', got {self.id_ranking!r}")
         if self.top_k < 1:
             raise ValueError(f"top_k must be >= 1, got {self.top_k}")
         if self.max_instances < 1:

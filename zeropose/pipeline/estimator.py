@@ -10,7 +10,7 @@ from typing import Any, Iterator, Sequence
 
 import numpy as np
 
-from zeropose.discovery.association import associate
+from zeropose.discovery.association import associate, frame_baseline
 from zeropose.discovery.base import Proposal
 from zeropose.discovery.containment import suppress_contained
 from zeropose.discovery.gate import fits_in_diameter
@@ -138,13 +138,16 @@ class Estimator:
         emb = self._embed_masks(frame.rgb, [p.mask for p in proposals])
         timing["embedding"] = time.perf_counter() - t1
         assoc = associate(emb.image, [ts.image_emb for ts in sets])
+        baseline = frame_baseline(assoc.object_scores) if cfg.id_ranking == "frame" and len(sets) > 1 else None
         cands: list[_Candidate] = []
         for i, p in enumerate(proposals):
             pts = None
-            for n in assoc.ranked_objects(i):
+            for n in assoc.ranked_objects(i, baseline):
                 score = float(assoc.object_scores[i, n])
                 if score < cfg.score_threshold:
-                    break
+                    if baseline is None:
+                        break  # ranked by raw score: the rest are lower still
+                    continue
                 if cfg.gate_3d:
                     if pts is None:
                         pts = _subsample(backproject(frame.depth_mm, frame.K, p.mask), 2000, cfg.seed)
