@@ -17,13 +17,10 @@ def _pid(_: int) -> int:
     return os.getpid()
 
 
-def _die(_: int) -> int:
-    if os.getpid() != _PARENT:  # a worker: killed mid-task (as by the OOM killer)
+def _die(parent_pid: int) -> int:
+    if os.getpid() != parent_pid:  # in a worker: killed mid-task (as by the OOM killer)
         os.kill(os.getpid(), signal.SIGKILL)
     return -1
-
-
-_PARENT = os.getpid()
 
 
 @pytest.fixture(scope="module")
@@ -40,11 +37,16 @@ def test_map_keeps_order_and_runs_in_other_processes(pool):
     assert os.getpid() not in set(pool.map(_pid, range(4)))
 
 
-def test_a_dying_worker_does_not_fail_the_call_and_the_pool_recovers():
+def test_a_dying_worker_does_not_fail_the_call_and_the_pool_recovers(caplog):
     with WorkerPool(1) as p:
-        assert p.map(_die, [0, 1]) == [-1, -1]  # finished in-process
+        p.start()
+        first = set(p.map(_pid, [0]))
+        with caplog.at_level("WARNING", logger="zeropose.workers"):
+            assert p.map(_die, [os.getpid()] * 2) == [-1, -1]  # the worker died; finished in-process
+        assert "worker process died" in caplog.text
         assert p.map(_square, [4]) == [16]  # a fresh pool for the next call
-        assert os.getpid() not in set(p.map(_pid, [0]))
+        second = set(p.map(_pid, [0]))
+        assert os.getpid() not in second and not (first & second)
 
 
 def test_closed_pool_and_bad_size():
@@ -80,4 +82,7 @@ def test_estimator_owns_a_pool_it_was_given_a_count_for():
         assert est._workers is not None and est._workers.processes == 1
     with pytest.raises(RuntimeError, match="closed"):
         est._workers.map(_square, [1])
-    assert Estimator(workers=0)._workers is None
+    assert Estimator(workers=0)._workers is None and Estimator(workers=None)._workers is None
+    for bad in (-1, True, "2", 1.5):
+        with pytest.raises(ValueError, match="workers"):
+            Estimator(workers=bad)

@@ -67,7 +67,11 @@ class Estimator:
         self.config = config or PipelineConfig()
         # candidates' pose searches in worker processes: a shared WorkerPool, or a count for a
         # pool of our own (closed by close()); None / 0: in this process, one after the other
-        self._owns_workers = isinstance(workers, int) and not isinstance(workers, bool) and workers > 0
+        if isinstance(workers, bool) or (workers is not None and not isinstance(workers, (int, WorkerPool))):
+            raise ValueError(f"workers must be a WorkerPool, a process count or None, got {workers!r}")
+        if isinstance(workers, int) and workers < 0:
+            raise ValueError(f"workers must be >= 0, got {workers}")
+        self._owns_workers = isinstance(workers, int) and workers > 0
         self._workers: WorkerPool | None = WorkerPool(workers) if self._owns_workers else (
             workers if isinstance(workers, WorkerPool) else None)
         if visual is None:
@@ -295,24 +299,29 @@ class Estimator:
             # the instances are the same bits as in-process)
             tasks = [self._search_task(frame, o[0], sets[o[0].object_pos], o[1], cfg) for o in oriented]
             searched = self._workers.imap(search_pose, tasks)
-        for n, (c, k_idx, sp_best, vis, score, disc_score) in enumerate(oriented):
-            found = next(searched)
-            if misses.get(c.object_pos, 0) >= cfg.max_misses_per_object:
-                continue
-            ts = sets[c.object_pos]
-            pose = self._register(frame, c, ts, k_idx, cfg, tasks[n], found)
-            rejected = pose is None or pose.quality < cfg.min_quality
-            if rejected and masks is None:  # given masks are objects by the caller's word: keep them
-                misses[c.object_pos] = misses.get(c.object_pos, 0) + 1
-                continue
-            misses[c.object_pos] = 0
-            quality = pose.quality if pose is not None else 0.0
-            final = score * (1.0 - cfg.quality_weight + cfg.quality_weight * quality)
-            x0, y0, x1, y1 = mask_bounds(c.mask)
-            bbox = (x0, y0, x1 - x0, y1 - y0)
-            instances.append(
-                Instance(ts.object_id, final, c.mask, bbox, pose, discovery_score=disc_score, patch_score=sp_best, visibility=vis)
-            )
+        try:
+            for n, (c, k_idx, sp_best, vis, score, disc_score) in enumerate(oriented):
+                found = next(searched)
+                if misses.get(c.object_pos, 0) >= cfg.max_misses_per_object:
+                    continue
+                ts = sets[c.object_pos]
+                pose = self._register(frame, c, ts, k_idx, cfg, tasks[n], found)
+                rejected = pose is None or pose.quality < cfg.min_quality
+                if rejected and masks is None:  # given masks are objects by the caller's word: keep them
+                    misses[c.object_pos] = misses.get(c.object_pos, 0) + 1
+                    continue
+                misses[c.object_pos] = 0
+                quality = pose.quality if pose is not None else 0.0
+                final = score * (1.0 - cfg.quality_weight + cfg.quality_weight * quality)
+                x0, y0, x1, y1 = mask_bounds(c.mask)
+                bbox = (x0, y0, x1 - x0, y1 - y0)
+                instances.append(
+                    Instance(ts.object_id, final, c.mask, bbox, pose, discovery_score=disc_score, patch_score=sp_best, visibility=vis)
+                )
+        finally:
+            close = getattr(searched, "close", None)
+            if close is not None:  # a generator of the workers: drop searches not started
+                close()
         instances = _dedup_poses(instances, {ts.object_id: ts for ts in sets}, cfg.pose_nms_frac)
         t_reg = time.perf_counter() - t2
         total = time.perf_counter() - t_start
