@@ -86,3 +86,40 @@ def test_estimator_owns_a_pool_it_was_given_a_count_for():
     for bad in (-1, True, "2", 1.5):
         with pytest.raises(ValueError, match="workers"):
             Estimator(workers=bad)
+
+
+_ORPHAN_SCRIPT = """
+import sys, time
+from zeropose.pipeline.workers import WorkerPool
+if __name__ == "__main__":
+    pool = WorkerPool(1)
+    pool.start()
+    print(pool._get()._processes and list(pool._get()._processes), flush=True)
+    time.sleep(60)
+"""
+
+
+def test_workers_leave_when_their_parent_is_killed(tmp_path):
+    import subprocess
+    import sys
+    import time
+
+    script = tmp_path / "parent.py"
+    script.write_text(_ORPHAN_SCRIPT)
+    parent = subprocess.Popen([sys.executable, str(script)], stdout=subprocess.PIPE, text=True)
+    try:
+        worker_pids = [int(x) for x in parent.stdout.readline().strip().strip("[]").split(",")]
+        assert len(worker_pids) == 1
+        os.kill(worker_pids[0], 0)  # alive
+    finally:
+        parent.kill()  # SIGKILL: the pool gets no chance to stop its workers
+        parent.wait()
+    deadline = time.monotonic() + 10
+    alive = True
+    while alive and time.monotonic() < deadline:
+        time.sleep(0.2)
+        try:
+            os.kill(worker_pids[0], 0)
+        except ProcessLookupError:
+            alive = False
+    assert not alive, "the worker outlived its killed parent"

@@ -8,19 +8,35 @@ the same bits as in-process (:func:`zeropose.pipeline.search.search_pose` is pur
 
 As with any ``spawn`` pool, a script that makes one must guard its entry point with
 ``if __name__ == "__main__":``. A worker that dies (killed, out of memory) does not fail the
-frame: that call is finished in-process and the pool is rebuilt for the next one.
+frame: that call is finished in-process and the pool is rebuilt for the next one. Workers
+leave by themselves when the process that started them dies, even by SIGKILL.
 """
 
 from __future__ import annotations
 
 import logging
 import multiprocessing
+import os
 import threading
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, Callable, Iterator, Sequence
 
 log = logging.getLogger("zeropose.workers")
+
+
+def _exit_with_parent(parent_pid: int, poll_s: float = 0.5) -> None:
+    """Worker initializer: leave as soon as the process that started us is gone (a parent killed
+    with SIGKILL cannot stop its workers; without this they would linger, blocked, holding memory)."""
+    import time
+
+    def watch() -> None:
+        while True:
+            time.sleep(poll_s)
+            if os.getppid() != parent_pid:
+                os._exit(0)
+
+    threading.Thread(target=watch, name="zeropose-parent-watch", daemon=True).start()
 
 
 def _warm(_: int) -> bool:
@@ -50,7 +66,8 @@ class WorkerPool:
             if self._closed:
                 raise RuntimeError("the worker pool is closed")
             if self._executor is None:
-                self._executor = ProcessPoolExecutor(self.processes, mp_context=multiprocessing.get_context("spawn"))
+                self._executor = ProcessPoolExecutor(self.processes, mp_context=multiprocessing.get_context("spawn"),
+                                                     initializer=_exit_with_parent, initargs=(os.getpid(),))
             return self._executor
 
     def start(self) -> None:
