@@ -51,10 +51,11 @@ def _onboard(args) -> int:
         "has_color": bool(model.has_color),
         "timings_s": {k: round(v, 3) for k, v in vars(res.timings).items()},
     }, indent=2))
-    if not model.has_color and args.visual == "handcrafted":
-        print("warning: the model has no colours or texture, so its templates are grey; the weight-free 'handcrafted' "
-              "backend then tells it from clutter poorly. Use a model with vertex colours or its texture image, or "
-              "--visual dinov2 with its weights.", file=sys.stderr)
+    from zeropose.visual import untextured_cad_warning
+
+    warning = untextured_cad_warning(bool(model.has_color), args.visual)
+    if warning is not None:
+        print(f"warning: {warning} (--visual dinov2, weights as in docs/NEURAL.md).", file=sys.stderr)
     return 0
 
 

@@ -17,7 +17,7 @@ def job_out(job: Job) -> JobOut:
     )
 
 
-def object_out(obj: CadObject, job: Job | None, default_visual_backend: str = "handcrafted") -> ObjectOut:
+def object_out(obj: CadObject, job: Job | None, default_visual_backend: str) -> ObjectOut:
     """The object's resource; ``default_visual_backend``: the one this server onboards with (judges a
     pending object's warnings)."""
     return ObjectOut(
@@ -33,14 +33,15 @@ def object_out(obj: CadObject, job: Job | None, default_visual_backend: str = "h
     )
 
 
-def object_warnings(obj: CadObject, default_visual_backend: str = "handcrafted") -> list[ObjectWarning]:
+def object_warnings(obj: CadObject, default_visual_backend: str) -> list[ObjectWarning]:
     """Known causes of poor estimates for this object (templates made, or to be made, with
     ``obj.visual_backend``, else ``default_visual_backend``)."""
+    from zeropose.visual import untextured_cad_warning
+
     out = []
-    if obj.has_color is False and (obj.visual_backend or default_visual_backend) == "handcrafted":
-        out.append(ObjectWarning(code="untextured_cad", message=(
-            "the model has no colours or texture, so its templates are grey: the weight-free 'handcrafted' visual "
-            "backend then tells the object from clutter poorly (on real YCB-V frames the grey cracker box scored below "
-            "clutter and was not found). Upload a model with vertex colours or its texture image, or serve with the "
-            "'dinov2' visual backend (ZEROPOSE_VISUAL_BACKEND=dinov2 and its weights file), then re-onboard.")))
+    if obj.has_color is not None:  # None: uploaded before has_color was recorded
+        text = untextured_cad_warning(obj.has_color, obj.visual_backend or default_visual_backend)
+        if text is not None:
+            out.append(ObjectWarning(code="untextured_cad", message=f"{text} (ZEROPOSE_VISUAL_BACKEND=dinov2 and "
+                                     "ZEROPOSE_DINOV2_WEIGHTS), then re-onboard."))
     return out

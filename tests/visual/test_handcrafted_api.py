@@ -239,3 +239,12 @@ def test_in_plane_rotation_robust_but_views_distinct():
             assert np.all(M.argmax(axis=1) == np.arange(8))
     assert np.all(sp_self[True] > sp_self[False])
     assert sp_self[True].min() > 0.9
+
+
+def test_untextured_cad_warning_only_for_grey_cad_with_the_weight_free_backend():
+    from zeropose.visual import untextured_cad_warning
+
+    assert untextured_cad_warning(True, "handcrafted") is None
+    assert untextured_cad_warning(False, "dinov2") is None
+    text = untextured_cad_warning(False, "handcrafted")
+    assert "no colours or texture" in text and "dinov2" in text

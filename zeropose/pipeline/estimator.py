@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import itertools
 import threading
 import time
 import weakref
@@ -67,13 +68,15 @@ class Estimator:
         self.config = config or PipelineConfig()
         # candidates' pose searches in worker processes: a shared WorkerPool, or a count for a
         # pool of our own (closed by close()); None / 0: in this process, one after the other
-        if isinstance(workers, bool) or (workers is not None and not isinstance(workers, (int, WorkerPool))):
-            raise ValueError(f"workers must be a WorkerPool, a process count or None, got {workers!r}")
-        if isinstance(workers, int) and workers < 0:
-            raise ValueError(f"workers must be >= 0, got {workers}")
-        self._owns_workers = isinstance(workers, int) and workers > 0
-        self._workers: WorkerPool | None = WorkerPool(workers) if self._owns_workers else (
-            workers if isinstance(workers, WorkerPool) else None)
+        self._owns_workers = False
+        self._workers: WorkerPool | None = None
+        if isinstance(workers, WorkerPool):
+            self._workers = workers
+        elif isinstance(workers, int) and not isinstance(workers, bool) and workers >= 0:
+            self._owns_workers = workers > 0
+            self._workers = WorkerPool(workers) if workers > 0 else None
+        elif workers is not None:
+            raise ValueError(f"workers must be a WorkerPool, a process count >= 0 or None, got {workers!r}")
         if visual is None:
             from zeropose.visual import create_visual_backend
 
@@ -154,7 +157,7 @@ class Estimator:
                     continue
                 if cfg.gate_3d:
                     if pts is None:
-                        pts = _subsample(backproject(frame.depth_mm, frame.K, p.mask), 2000, cfg.seed)
+                        pts = _lifted(frame, p.mask, 2000, cfg.seed)
                     if not fits_in_diameter(pts, sets[n].diameter, cfg.gate_tolerance):
                         continue
                 cands.append(_Candidate(p.mask, int(n), score, int(assoc.object_template_index[i, n]), i))
@@ -292,8 +295,9 @@ class Estimator:
         instances = []
         misses: dict[int, int] = {}
         tasks: list[Any] = [None] * len(oriented)
-        searched: Iterator[Any] = iter([None] * len(oriented))
-        if self._workers is not None and cfg.viewpoint_filtering and len(oriented) > 1:
+        searched: Iterator[Any] = itertools.repeat(None)  # in-process: each search runs in _register
+        parallel = self._workers is not None and cfg.viewpoint_filtering and len(oriented) > 1
+        if parallel:
             # every search goes to the workers at once and each pose is verified here as soon as
             # its search is back (searches the miss rule below skips are computed and dropped:
             # the instances are the same bits as in-process)
@@ -319,9 +323,8 @@ class Estimator:
                     Instance(ts.object_id, final, c.mask, bbox, pose, discovery_score=disc_score, patch_score=sp_best, visibility=vis)
                 )
         finally:
-            close = getattr(searched, "close", None)
-            if close is not None:  # a generator of the workers: drop searches not started
-                close()
+            if parallel:  # drop the workers' searches not started (an exception ended the loop)
+                searched.close()
         instances = _dedup_poses(instances, {ts.object_id: ts for ts in sets}, cfg.pose_nms_frac)
         t_reg = time.perf_counter() - t2
         total = time.perf_counter() - t_start
@@ -333,7 +336,7 @@ class Estimator:
 
     def _search_task(self, frame: Frame, c: _Candidate, ts: Any, k_idx: np.ndarray, cfg: PipelineConfig) -> SearchTask:
         """The candidate's pose search: its lifted points against its best templates."""
-        pts = _subsample(backproject(frame.depth_mm, frame.K, c.mask), cfg.max_scene_points, cfg.seed)
+        pts = _lifted(frame, c.mask, cfg.max_scene_points, cfg.seed)
         budget = max(cfg.top_k, min(cfg.max_candidates, len(k_idx)))
         ks = tuple(int(k) for k in k_idx[:budget])
         rotations = np.stack([ts.cam_from_model[k][:3, :3] for k in ks]).astype(np.float64) if cfg.orientation_prior else None
@@ -345,7 +348,7 @@ class Estimator:
                   task: SearchTask | None = None, searched: SearchResult | None = None) -> PoseEstimate | None:
         """Pose of one candidate (``searched``: its search, already run by the workers), verified."""
         if not cfg.viewpoint_filtering:
-            pts = _subsample(backproject(frame.depth_mm, frame.K, c.mask), cfg.max_scene_points, cfg.seed)
+            pts = _lifted(frame, c.mask, cfg.max_scene_points, cfg.seed)
             try:
                 res = register(pts, [self._full_model_embedding(ts, cfg)], ts.radius, cfg.registration)
             except RegistrationError:
@@ -378,6 +381,12 @@ class Estimator:
             template_index=chosen,
             viewpoint_candidates=tuple(int(k) for k in k_idx[: cfg.top_k]),
         )
+
+
+def _lifted(frame: Frame, mask: np.ndarray, cap: int, seed: int) -> np.ndarray:
+    """A mask's (H, W) bool observed points in the camera frame, (N <= cap, 3) float32 mm (a
+    seeded subsample when there are more)."""
+    return _subsample(backproject(frame.depth_mm, frame.K, mask), cap, seed)
 
 
 def _mask_depth(mask: np.ndarray, depth_mm: np.ndarray) -> tuple[float, float]:

@@ -1,5 +1,11 @@
 """Visual embedding backends (image-level and patch-level), picked by name from a registry."""
 
-from zeropose.visual.base import VISUAL_BACKENDS, VisualBackend, VisualEmbeddings, create_visual_backend
+from zeropose.visual.base import (
+    VISUAL_BACKENDS,
+    VisualBackend,
+    VisualEmbeddings,
+    create_visual_backend,
+    untextured_cad_warning,
+)
 
-__all__ = ["VISUAL_BACKENDS", "VisualBackend", "VisualEmbeddings", "create_visual_backend"]
+__all__ = ["VISUAL_BACKENDS", "VisualBackend", "VisualEmbeddings", "create_visual_backend", "untextured_cad_warning"]

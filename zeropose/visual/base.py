@@ -51,6 +51,18 @@ class VisualBackend(Protocol):
 VISUAL_BACKENDS: Registry[VisualBackend] = Registry("visual")
 
 
+def untextured_cad_warning(has_color: bool, visual_backend: str) -> str | None:
+    """Why estimates of a CAD model will be poor, or None: a model without colours or texture
+    (``has_color`` False) onboarded with the weight-free "handcrafted" backend. Callers add how
+    to switch backends in their own terms (CLI flag, service setting)."""
+    if has_color or visual_backend != "handcrafted":
+        return None
+    return ("the model has no colours or texture, so its templates are grey: the weight-free 'handcrafted' visual "
+            "backend then tells the object from clutter poorly (on real YCB-V frames the grey cracker box scored below "
+            "clutter and was not found). Use a model with vertex colours or its texture image, or the 'dinov2' visual "
+            "backend with its weights file")
+
+
 def create_visual_backend(name: str, **kwargs) -> VisualBackend:
     """Build a registered visual backend by name (importing the built-in ones first)."""
     import zeropose.visual.builtin  # noqa: F401  (registers the built-in backends)
