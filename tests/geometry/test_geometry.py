@@ -77,3 +77,23 @@ def test_shape_errors_name_the_shape():
         make_transform(np.zeros((3, 4)), np.zeros(3))
     with pytest.raises(ValueError, match="points_a"):
         apply_transform(np.eye(4), np.zeros((5, 2)))
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_backproject_mask_reads_only_the_box_same_points(seed):
+    # the masked path reads the mask's bounding box only; it must give exactly the points
+    # (same values, same row-major order) of masking the whole frame
+    rng = np.random.default_rng(seed)
+    K = np.array([[500.0, 0, 320], [0, 500.0, 240], [0, 0, 1]])
+    depth = rng.uniform(300, 900, (48, 64)).astype(np.float32)
+    depth[rng.random(depth.shape) < 0.2] = 0.0
+    depth[0, 0] = np.nan
+    mask = np.zeros(depth.shape, bool)
+    y0, x0 = rng.integers(0, 40), rng.integers(0, 50)
+    mask[y0 : y0 + rng.integers(1, 9), x0 : x0 + rng.integers(1, 14)] = True
+    mask[rng.integers(0, 48), rng.integers(0, 64)] = True  # a stray pixel widens the box
+    v, u = np.nonzero(mask & np.isfinite(depth) & (depth > 0))
+    z = depth[v, u].astype(np.float64)
+    want = np.stack([(u - 320) * z / 500.0, (v - 240) * z / 500.0, z], axis=1).astype(np.float32)
+    np.testing.assert_array_equal(backproject(depth, K, mask), want)
+    assert backproject(depth, K, np.zeros(depth.shape, bool)).shape == (0, 3)

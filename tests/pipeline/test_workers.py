@@ -123,3 +123,43 @@ def test_workers_leave_when_their_parent_is_killed(tmp_path):
         except ProcessLookupError:
             alive = False
     assert not alive, "the worker outlived its killed parent"
+
+
+class _Unpicklable:
+    """A visual backend that cannot be sent to a worker (it holds a lock), like a neural one."""
+
+    name, version, crop_size = "local", "1", 224
+
+    def __init__(self):
+        import threading
+
+        from zeropose.visual.handcrafted import HandcraftedBackend
+
+        self._lock = threading.Lock()
+        self._inner = HandcraftedBackend()
+
+    def embed(self, crops, masks):
+        return self._inner.embed(crops, masks)
+
+
+def test_proposal_embedding_in_the_workers_gives_the_in_process_bits(pool):
+    from zeropose.pipeline import Estimator
+    from zeropose.visual.handcrafted import HandcraftedBackend
+
+    rng = np.random.default_rng(3)
+    rgb = rng.integers(0, 255, (96, 128, 3), dtype=np.uint8)
+    masks = []
+    for _ in range(21):  # enough for several worker batches
+        m = np.zeros((96, 128), bool)
+        y, x = rng.integers(0, 80), rng.integers(0, 110)
+        m[y : y + rng.integers(4, 30), x : x + rng.integers(4, 30)] = True
+        masks.append(m)
+    backend = HandcraftedBackend()
+    assert backend.process_safe
+    want = Estimator(visual=backend)._embed_masks(rgb, masks)
+    got = Estimator(visual=backend, workers=pool)._embed_masks(rgb, masks)
+    for k in ("image", "patches", "patch_valid"):
+        assert np.array_equal(getattr(got, k), getattr(want, k))
+    # a backend that does not say it is process-safe stays in this process (it could not be sent)
+    local = Estimator(visual=_Unpicklable(), workers=pool)._embed_masks(rgb, masks)
+    assert np.array_equal(local.image, want.image)

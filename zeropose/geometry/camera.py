@@ -63,12 +63,22 @@ def backproject(depth_mm: np.ndarray, K: np.ndarray, mask: np.ndarray | None = N
     """
     depth = check_shape("depth_mm", depth_mm, (None, None))
     K = check_shape("K", K, (3, 3))
+    u0 = v0 = 0
+    if mask is not None:
+        mask = check_shape("mask", mask, depth.shape).astype(bool, copy=False)
+        # only the mask's bounding box is read (a proposal covers a small part of the frame)
+        rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
+        if len(rows) == 0:
+            return np.zeros((0, 3), np.float32)
+        v0, u0 = int(rows[0]), int(cols[0])
+        box = (slice(v0, int(rows[-1]) + 1), slice(u0, int(cols[-1]) + 1))
+        depth, mask = depth[box], mask[box]
     valid = np.isfinite(depth) & (depth > 0)
     if mask is not None:
-        mask = check_shape("mask", mask, depth.shape)
-        valid &= mask.astype(bool)
+        valid &= mask
     v, u = np.nonzero(valid)
     z = depth[v, u].astype(np.float64)
+    v, u = v + v0, u + u0
     x = (u - K[0, 2]) * z / K[0, 0]
     y = (v - K[1, 2]) * z / K[1, 1]
     return np.stack([x, y, z], axis=1).astype(np.float32)

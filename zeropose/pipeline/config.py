@@ -46,6 +46,9 @@ class PipelineConfig:
       too small for the smallest template silhouette of every prompted object, after
       orientation when too small for each of its top-k templates (a sliver cannot support a
       pose; BOP scores instances visible >= 10%). Proposals without depth go at once.
+      0.1 (was 0.05): on the five real YCB-V frames a quarter fewer candidates reach
+      registration (66 -> 46 over the five), bop_synth AR unchanged on the
+      development set (0.612) and 0.609 -> 0.607 on the held-out set.
     verify_flips: beyond the paper, also try the pose turned 180 degrees about each model axis
       (ICP-refined) and keep whichever explains depth (+ ``colour_weight`` x colour) best;
       ``verify_points`` scene points (a seeded subsample) are used by that ICP.
@@ -81,7 +84,7 @@ class PipelineConfig:
     colour_weight: float = 0.5
     verify_points: int = 500
     min_score: float = 0.0
-    min_visibility: float = 0.05
+    min_visibility: float = 0.1
     registration: RegistrationConfig = field(default_factory=RegistrationConfig)
     seed: int = 0
 

@@ -22,6 +22,7 @@ from zeropose.orientation.scoring import revise_score, visibility_estimate
 from zeropose.pipeline.config import PipelineConfig
 from zeropose.pipeline.fit import depth_fit, pose_model, silhouette_support
 from zeropose.pipeline.verify import verify_pose
+from zeropose.pipeline.embed_task import EmbedTask, concat_embeddings, embed_masks, run_embed_task
 from zeropose.pipeline.frame import Frame
 from zeropose.pipeline.results import FrameResult, Instance, PoseEstimate, StageTimings
 from zeropose.pipeline.search import SearchResult, SearchTask, search_pose
@@ -29,7 +30,9 @@ from zeropose.pipeline.workers import WorkerPool
 from zeropose.registration.embedding import compute_geometric_embedding
 from zeropose.registration.errors import RegistrationError
 from zeropose.registration.register import register
-from zeropose.render.crop import crop_square, mask_bounds
+from zeropose.render.crop import mask_bounds
+
+_MIN_EMBED_BATCH = 8  # fewer crops than this per worker task are not worth sending
 
 
 class BackendMismatchError(ValueError):
@@ -123,13 +126,16 @@ class Estimator:
 
     # -- stages ----------------------------------------------------------------------------
     def _embed_masks(self, rgb: np.ndarray, masks: Sequence[np.ndarray]):
-        S = self.visual_backend.crop_size
-        crops = np.zeros((len(masks), S, S, 3), np.uint8)
-        cmask = np.zeros((len(masks), S, S), bool)
-        for i, m in enumerate(masks):
-            c = crop_square(rgb, m, S)
-            crops[i], cmask[i] = c.rgb, c.mask
-        return self.visual_backend.embed(crops, cmask)
+        """Crops and embeddings of masks (H, W) bool; in the worker processes (a few batches,
+        same bits) when there are workers and the visual backend is ``process_safe``."""
+        backend = self.visual_backend
+        n = len(masks)
+        if self._workers is None or not getattr(backend, "process_safe", False) or n < 2 * _MIN_EMBED_BATCH:
+            return embed_masks(backend, rgb, masks)
+        parts = min(2 * self._workers.processes, n // _MIN_EMBED_BATCH)
+        bounds = np.linspace(0, n, parts + 1).round().astype(int)
+        tasks = [EmbedTask.from_masks(backend, rgb, masks[a:b]) for a, b in zip(bounds[:-1], bounds[1:])]
+        return concat_embeddings(self._workers.map(run_embed_task, tasks))
 
     def _discover(self, frame: Frame, sets: Sequence[Any], cfg: PipelineConfig, timing: dict):
         t0 = time.perf_counter()

@@ -1,4 +1,5 @@
-"""Worker processes for the per-candidate pose searches of a frame.
+"""Worker processes for the per-candidate pose searches of a frame (and the embedding of its
+proposal crops when the visual backend is process-safe, :mod:`zeropose.pipeline.embed_task`).
 
 Registration is many small numpy steps that hold the GIL (two threads ran it 0.55-0.81x as
 fast as one), so candidates are searched in parallel in worker *processes*. Workers are
@@ -40,7 +41,9 @@ def _exit_with_parent(parent_pid: int, poll_s: float = 0.5) -> None:
 
 
 def _warm(_: int) -> bool:
-    import zeropose.pipeline.search  # noqa: F401  (the imports a task needs, done once per worker)
+    import zeropose.pipeline.embed_task  # noqa: F401  (the imports a task needs, done once per worker)
+    import zeropose.pipeline.search  # noqa: F401
+    import zeropose.visual.handcrafted  # noqa: F401
 
     return True
 

@@ -149,6 +149,7 @@ class HandcraftedBackend:
     embed_dim = EMBED_DIM  # C
     grid = GRID  # patches per side
     num_patches = GRID * GRID  # P
+    process_safe = True  # pure and small to pickle: the estimator may run it in its worker processes
 
     def __init__(self, config: HandcraftedConfig | None = None, **overrides) -> None:
         known = {f.name for f in fields(HandcraftedConfig)}
