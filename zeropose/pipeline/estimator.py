@@ -20,9 +20,9 @@ from zeropose.geometry.camera import backproject
 from zeropose.orientation.patch_matching import PatchIndex, indexed_patch_scores, top_k
 from zeropose.orientation.scoring import revise_score, visibility_estimate
 from zeropose.pipeline.config import PipelineConfig
+from zeropose.pipeline.embed_task import EmbedTask, concat_embeddings, embed_masks, run_embed_task
 from zeropose.pipeline.fit import depth_fit, pose_model, silhouette_support
 from zeropose.pipeline.verify import verify_pose
-from zeropose.pipeline.embed_task import EmbedTask, concat_embeddings, embed_masks, run_embed_task
 from zeropose.pipeline.frame import Frame
 from zeropose.pipeline.results import FrameResult, Instance, PoseEstimate, StageTimings
 from zeropose.pipeline.search import SearchResult, SearchTask, search_pose
