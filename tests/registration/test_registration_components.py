@@ -97,3 +97,16 @@ def test_normals_are_plane_normals_and_isolated_points_get_the_cloud_plane():
     c = np.vstack([pts, lone]) - np.vstack([pts, lone]).mean(axis=0)
     plane_normal = np.linalg.eigh(c.T @ c)[1][:, 0]
     assert abs(float(n[400] @ plane_normal)) > 0.999
+
+
+def test_ransac_first_pick_draws_are_generator_choice_draws():
+    # ransac_rigid draws its first matches from a cdf made once per call instead of calling
+    # Generator.choice(C, p=...) per batch; the draws must be the same ones (seeded results of
+    # earlier versions stay reproducible)
+    p = np.random.default_rng(0).random(97)
+    p /= p.sum()
+    cdf = p.cumsum()
+    cdf /= cdf[-1]
+    a, b = np.random.default_rng(5), np.random.default_rng(5)
+    for size in (1, 64, 512):
+        np.testing.assert_array_equal(cdf.searchsorted(a.random(size), side="right"), b.choice(97, size=size, p=p))

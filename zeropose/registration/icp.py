@@ -15,7 +15,7 @@ import numpy as np
 from scipy.spatial import cKDTree
 
 from zeropose.geometry.checks import check_shape
-from zeropose.registration.rigid import estimate_rigid_weighted
+from zeropose.registration.rigid import rigid_weighted_unchecked
 
 
 @dataclass(frozen=True)
@@ -32,10 +32,15 @@ class IcpResult:
 
 def _point_to_plane_step(s: np.ndarray, q: np.ndarray, n: np.ndarray, w: np.ndarray) -> np.ndarray:
     """Linearised point-to-plane step: (4, 4) increment for current source ``s``, targets ``q``."""
-    a = np.concatenate([np.cross(s, n), n], axis=1)  # (M, 6)
+    a = np.empty((len(s), 6))  # [s x n, n] (M, 6); the cross product written out (np.cross's
+    a[:, 0] = s[:, 1] * n[:, 2] - s[:, 2] * n[:, 1]  # per-call overhead is most of its cost here)
+    a[:, 1] = s[:, 2] * n[:, 0] - s[:, 0] * n[:, 2]
+    a[:, 2] = s[:, 0] * n[:, 1] - s[:, 1] * n[:, 0]
+    a[:, 3:] = n
     b = -np.einsum("ij,ij->i", s - q, n)
-    A = (a * w[:, None]).T @ a
-    rhs = (a * w[:, None]).T @ b
+    aw = (a * w[:, None]).T
+    A = aw @ a
+    rhs = aw @ b
     A += 1e-9 * np.trace(A) * np.eye(6) + 1e-12 * np.eye(6)
     x = np.linalg.solve(A, rhs)
     wx, wy, wz = x[:3]
@@ -89,6 +94,7 @@ def icp(
     tree = target_tree if target_tree is not None else cKDTree(tgt)
     kk = int(min(k if use_feat else 1, len(tgt)))
     fitness, rmse, it = 0.0, float("inf"), 0
+    last: tuple[np.ndarray, np.ndarray] | None = None
     prev_cut = None
     for it, cut in enumerate(cuts, start=1):
         cur = src @ T[:3, :3].T + T[:3, 3]
@@ -111,15 +117,17 @@ def icp(
             break
         d, j, c_ok = d[ok], j[ok], cur[ok]
         w = (1.0 - (d / cut) ** 2) ** 2 + 1e-9
-        fitness, rmse = float(ok.mean()), float(np.sqrt(np.mean(d**2)))
+        last = (ok, d)  # fitness and rmse are those of the last matching step (computed once, below)
         if target_normals is not None:
             dT = _point_to_plane_step(c_ok, tgt[j], target_normals[j], w)
             T = dT @ T
         else:
-            dT = estimate_rigid_weighted(c_ok, tgt[j], w)
+            dT = rigid_weighted_unchecked(c_ok, tgt[j], w)
             T = dT @ T
         step = np.linalg.norm(dT[:3, 3]) + np.arccos(np.clip((np.trace(dT[:3, :3]) - 1) / 2, -1, 1))
         if prev_cut is not None and cut >= prev_cut and step < tolerance:
             break
         prev_cut = cut
+    if last is not None:
+        fitness, rmse = float(last[0].mean()), float(np.sqrt(np.mean(last[1] ** 2)))
     return IcpResult(target_from_source=T, fitness=fitness, rmse=rmse, iterations=it)

@@ -9,7 +9,7 @@ import numpy as np
 from scipy.spatial.distance import cdist
 
 from zeropose.geometry.checks import check_shape
-from zeropose.registration.rigid import estimate_rigid_weighted, rigid_from_triplets
+from zeropose.registration.rigid import rigid_from_triplets, rigid_weighted_unchecked
 
 
 def match_features(feat_a: np.ndarray, feat_b: np.ndarray, k: int = 1) -> np.ndarray:
@@ -105,6 +105,10 @@ def ransac_rigid(
     if deg.max() < 2:
         return None
     p_first = deg / deg.sum()
+    # Generator.choice(C, p=p_first) is cdf.searchsorted(random(), "right") over this cdf;
+    # made once here instead of at every batch (same draws, same bits)
+    cdf = p_first.cumsum()
+    cdf /= cdf[-1]
     # compatible neighbours of each match, CSR-style, for O(1) uniform picks
     nbr_ptr = np.concatenate([[0], np.cumsum(deg)])
     nbr_idx = np.nonzero(compat)[1]
@@ -118,7 +122,7 @@ def ransac_rigid(
     while drawn < min(max_iterations, needed) and attempts < 4 * max_iterations:
         b = min(batch, max_iterations - drawn)
         attempts += b
-        i = rng.choice(C, size=b, p=p_first)
+        i = cdf.searchsorted(rng.random(b), side="right").astype(np.int64)
         u = rng.random((2, b))
         j = nbr_idx[nbr_ptr[i] + (u[0] * deg[i]).astype(np.int64)]
         k = nbr_idx[nbr_ptr[i] + (u[1] * deg[i]).astype(np.int64)]
@@ -166,7 +170,7 @@ def ransac_rigid(
         if new.sum() < 3 or np.array_equal(new, inl):
             break
         inl = new
-        T = estimate_rigid_weighted(src[inl], dst[inl], 1.0 - r2[inl] / thr2 + 1e-6)
+        T = rigid_weighted_unchecked(src[inl], dst[inl], 1.0 - r2[inl] / thr2 + 1e-6)
     if scorer is not None and float(scorer(T[None, :3, :3], T[None, :3, 3])[0]) < best_score:
         T = T0
     r2 = (((src @ T[:3, :3].T + T[:3, 3]) - dst) ** 2).sum(axis=1)

@@ -33,10 +33,16 @@ def estimate_rigid_weighted(src: np.ndarray, dst: np.ndarray, weights: np.ndarra
         w = check_shape("weights", weights, (len(src),)).astype(np.float64)
         if np.any(w < 0) or not np.all(np.isfinite(w)):
             raise ValueError("weights must be finite and >= 0")
-    wsum = w.sum()
-    if wsum <= 0:
+    if w.sum() <= 0:
         raise ValueError("weights sum to zero")
-    w = w / wsum
+    return rigid_weighted_unchecked(src, dst, w)
+
+
+def rigid_weighted_unchecked(src: np.ndarray, dst: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """:func:`estimate_rigid_weighted` without its input checks, for inner loops (ICP, RANSAC
+    refits) whose inputs are already (N, 3) float64 pairs, N >= 3, with weights (N,) float64
+    >= 0 of positive sum. Same bits."""
+    w = w / w.sum()
     cs = w @ src
     cd = w @ dst
     H = (src - cs).T @ ((dst - cd) * w[:, None])
