@@ -37,7 +37,13 @@ class VisualEmbeddings:
 
 @runtime_checkable
 class VisualBackend(Protocol):
-    """Embeds crops. Implementations are deterministic and thread-safe for ``embed``."""
+    """Embeds crops. Implementations are deterministic and thread-safe for ``embed``.
+
+    Optional: a class attribute ``process_safe = True`` says the backend is pure and small to
+    pickle, so an estimator with worker processes may embed a frame's proposals there
+    (:mod:`zeropose.pipeline.embed_task`); backends without it (neural ones, holding weights on
+    a device) always embed in the estimator's process.
+    """
 
     name: str
     version: str
