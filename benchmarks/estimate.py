@@ -97,8 +97,10 @@ def main() -> None:
         if par is not None:
             pmed, pr = timed(par, sub)
             same = len(pr.instances) == len(r.instances) and all(
-                a.object_id == b_.object_id and np.array_equal(a.pose.cam_from_model, b_.pose.cam_from_model)
-                for a, b_ in zip(r.instances, pr.instances) if a.pose is not None and b_.pose is not None)
+                a.object_id == b_.object_id and a.score == b_.score and np.array_equal(a.mask, b_.mask)
+                and (a.pose is None) == (b_.pose is None)
+                and (a.pose is None or np.array_equal(a.pose.cam_from_model, b_.pose.cam_from_model))
+                for a, b_ in zip(r.instances, pr.instances))
             row.update({f"registration_w{args.workers}": pmed["registration"], f"total_w{args.workers}": pmed["total"],
                         "x_in_process": med["total"] / pmed["total"], "same_poses": same})
         rows.append(row)
