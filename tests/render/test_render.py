@@ -131,3 +131,31 @@ def test_mask_bounds_match_nonzero(rng):
         ys, xs = np.nonzero(m)
         assert mask_bounds(m) == (xs.min(), ys.min(), xs.max() + 1, ys.max() + 1)
     assert mask_bounds(np.zeros((4, 4), bool)) is None
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_crop_square_box_is_the_crop_of_the_frame_mask(seed):
+    from zeropose.render import crop_square_box, mask_bounds
+
+    rng = np.random.default_rng(seed)
+    rgb = rng.integers(0, 255, (90, 120, 3), dtype=np.uint8)
+    mask = np.zeros((90, 120), bool)
+    y, x = rng.integers(0, 85), rng.integers(0, 115)  # some boxes touch the border: padded windows
+    mask[y : y + rng.integers(1, 30), x : x + rng.integers(1, 40)] = True
+    mask[rng.integers(0, 90), rng.integers(0, 120)] = True
+    x0, y0, x1, y1 = mask_bounds(mask)
+    want = crop_square(rgb, mask, 64, margin=0.2)
+    got = crop_square_box(rgb, mask[y0:y1, x0:x1], (x0, y0), 64, margin=0.2)
+    assert np.array_equal(got.rgb, want.rgb) and np.array_equal(got.mask, want.mask) and got.window == want.window
+
+
+def test_crop_square_box_refuses_loose_or_misplaced_boxes():
+    from zeropose.render import crop_square_box
+
+    rgb = np.zeros((20, 30, 3), np.uint8)
+    box = np.zeros((5, 6), bool)
+    box[1:4, 1:5] = True  # not tight: an empty first row
+    with pytest.raises(ValueError, match="tight"):
+        crop_square_box(rgb, box, (2, 2))
+    with pytest.raises(ValueError, match="does not fit"):
+        crop_square_box(rgb, np.ones((5, 6), bool), (27, 2))

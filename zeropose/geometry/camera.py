@@ -7,6 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from zeropose.geometry.checks import check_shape
+from zeropose.geometry.masks import mask_bounds
 
 
 @dataclass(frozen=True)
@@ -67,12 +68,11 @@ def backproject(depth_mm: np.ndarray, K: np.ndarray, mask: np.ndarray | None = N
     if mask is not None:
         mask = check_shape("mask", mask, depth.shape).astype(bool, copy=False)
         # only the mask's bounding box is read (a proposal covers a small part of the frame)
-        rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
-        if len(rows) == 0:
+        bounds = mask_bounds(mask)
+        if bounds is None:
             return np.zeros((0, 3), np.float32)
-        v0, u0 = int(rows[0]), int(cols[0])
-        box = (slice(v0, int(rows[-1]) + 1), slice(u0, int(cols[-1]) + 1))
-        depth, mask = depth[box], mask[box]
+        u0, v0, u1, v1 = bounds
+        depth, mask = depth[v0:v1, u0:u1], mask[v0:v1, u0:u1]
     valid = np.isfinite(depth) & (depth > 0)
     if mask is not None:
         valid &= mask

@@ -16,7 +16,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from zeropose.geometry.checks import check_shape
-from zeropose.render.crop import crop_square, mask_bounds
+from zeropose.render.crop import Crop, crop_square, crop_square_box, mask_bounds
 from zeropose.visual.base import VisualEmbeddings
 
 
@@ -50,27 +50,26 @@ class EmbedTask:
         return cls(backend, rgb, tuple(offsets), tuple(boxes))
 
 
+def _embed_crops(backend: Any, crops: Sequence[Crop]) -> VisualEmbeddings:
+    S = backend.crop_size
+    rgb = np.zeros((len(crops), S, S, 3), np.uint8)
+    mask = np.zeros((len(crops), S, S), bool)
+    for i, c in enumerate(crops):
+        rgb[i], mask[i] = c.rgb, c.mask
+    return backend.embed(rgb, mask)
+
+
 def embed_masks(backend: Any, rgb: np.ndarray, masks: Sequence[np.ndarray]) -> VisualEmbeddings:
     """Crop ``rgb`` (H, W, 3) uint8 around each mask (H, W) bool the way templates are cropped
     and embed the crops with ``backend`` (B = len(masks) >= 0)."""
-    S = backend.crop_size
-    crops = np.zeros((len(masks), S, S, 3), np.uint8)
-    cmask = np.zeros((len(masks), S, S), bool)
-    for i, m in enumerate(masks):
-        c = crop_square(rgb, m, S)
-        crops[i], cmask[i] = c.rgb, c.mask
-    return backend.embed(crops, cmask)
+    return _embed_crops(backend, [crop_square(rgb, m, backend.crop_size) for m in masks])
 
 
 def run_embed_task(task: EmbedTask) -> VisualEmbeddings:
-    """The task's embeddings, in mask order (the masks are rebuilt at frame size first)."""
-    H, W = task.rgb.shape[:2]
-    masks = []
-    for (x0, y0), box in zip(task.offsets, task.boxes):
-        m = np.zeros((H, W), bool)
-        m[y0 : y0 + box.shape[0], x0 : x0 + box.shape[1]] = box
-        masks.append(m)
-    return embed_masks(task.backend, task.rgb, masks)
+    """The task's embeddings, in mask order (the same crops as :func:`embed_masks` of the
+    frame-size masks, cut from the boxes directly)."""
+    S = task.backend.crop_size
+    return _embed_crops(task.backend, [crop_square_box(task.rgb, box, xy, S) for xy, box in zip(task.offsets, task.boxes)])
 
 
 def concat_embeddings(parts: Sequence[VisualEmbeddings]) -> VisualEmbeddings:

@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 
 from zeropose.geometry.checks import check_shape
+from zeropose.geometry.masks import mask_bounds
 
 
 @dataclass(frozen=True)
@@ -32,16 +33,6 @@ class Crop:
         return self.rgb.shape[0] / self.window[2]
 
 
-def mask_bounds(mask: np.ndarray) -> tuple[int, int, int, int] | None:
-    """(x0, y0, x1, y1) of a mask (H, W) bool, x1 / y1 exclusive; None when the mask is empty.
-
-    Reads row and column ``any`` only (cheaper than ``nonzero`` on a full-frame mask)."""
-    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
-    if len(rows) == 0:
-        return None
-    return int(cols[0]), int(rows[0]), int(cols[-1]) + 1, int(rows[-1]) + 1
-
-
 def crop_square(
     rgb: np.ndarray, mask: np.ndarray, size: int = 224, margin: float = 0.1, background: int = 0
 ) -> Crop:
@@ -52,19 +43,47 @@ def crop_square(
     if bounds is None:
         raise ValueError("crop_square: mask is empty")
     x_min, y_min, x_max, y_max = bounds
+    return _crop_box(rgb, mask[y_min:y_max, x_min:x_max], x_min, y_min, size, margin, background)
+
+
+def crop_square_box(
+    rgb: np.ndarray, box: np.ndarray, offset: tuple[int, int], size: int = 224, margin: float = 0.1, background: int = 0
+) -> Crop:
+    """:func:`crop_square` of a mask given as its bounding box's part ``box`` (h, w) bool, whose
+    top-left pixel in ``rgb`` (H, W, 3) uint8 is ``offset`` = (x0, y0): the same crop, without
+    a frame-size mask (the box must be tight: its first and last rows and columns hold mask)."""
+    rgb = check_shape("rgb", rgb, (None, None, 3))
+    box = check_shape("box", box, (None, None)).astype(bool, copy=False)
+    bx0, by0 = int(offset[0]), int(offset[1])
+    H, W = rgb.shape[:2]
+    h, w = box.shape
+    if bx0 < 0 or by0 < 0 or bx0 + w > W or by0 + h > H:
+        raise ValueError(f"box of shape {box.shape} at offset {(bx0, by0)} does not fit in a {W}x{H} image")
+    if h == 0 or w == 0 or not (box[0].any() and box[-1].any() and box[:, 0].any() and box[:, -1].any()):
+        raise ValueError(f"box of shape {box.shape} is not the tight bounding box of a non-empty mask")
+    return _crop_box(rgb, box, bx0, by0, size, margin, background)
+
+
+def _crop_box(rgb: np.ndarray, box: np.ndarray, bx0: int, by0: int, size: int, margin: float, background: int) -> Crop:
+    """The square crop around a mask's tight bounding box ``box`` (h, w) bool at (bx0, by0)."""
+    h, w = box.shape
+    x_min, y_min, x_max, y_max = bx0, by0, bx0 + w, by0 + h
     side = float(max(x_max - x_min, y_max - y_min)) * (1.0 + margin)
     side = max(side, 2.0)
     cx, cy = (x_min + x_max) / 2.0, (y_min + y_max) / 2.0
     side_i = int(np.ceil(side))
     x0 = int(np.floor(cx - side_i / 2.0))
     y0 = int(np.floor(cy - side_i / 2.0))
-    H, W = mask.shape
+    H, W = rgb.shape[:2]
     win_rgb = np.full((side_i, side_i, 3), background, dtype=np.uint8)
     win_mask = np.zeros((side_i, side_i), dtype=bool)
     sx0, sy0 = max(x0, 0), max(y0, 0)
     sx1, sy1 = min(x0 + side_i, W), min(y0 + side_i, H)
     win_rgb[sy0 - y0 : sy1 - y0, sx0 - x0 : sx1 - x0] = rgb[sy0:sy1, sx0:sx1]
-    win_mask[sy0 - y0 : sy1 - y0, sx0 - x0 : sx1 - x0] = mask[sy0:sy1, sx0:sx1]
+    # the mask is all False outside its box: copy the part of the box inside the window
+    ix0, iy0 = max(x0, x_min), max(y0, y_min)
+    ix1, iy1 = min(x0 + side_i, x_max), min(y0 + side_i, y_max)
+    win_mask[iy0 - y0 : iy1 - y0, ix0 - x0 : ix1 - x0] = box[iy0 - y_min : iy1 - y_min, ix0 - x_min : ix1 - x_min]
     interp = cv2.INTER_AREA if side_i > size else cv2.INTER_LINEAR
     out_rgb = cv2.resize(win_rgb, (size, size), interpolation=interp)
     out_mask = cv2.resize(win_mask.astype(np.uint8), (size, size), interpolation=cv2.INTER_NEAREST).astype(bool)
