@@ -22,6 +22,7 @@ from app import faults
 from app.blobs import BlobNotFound, new_blob_key
 from app.db.models import Job, JobStatus, ObjectStatus, utcnow
 from app.jobs.deps import JobDeps
+from app.jobs.memory import release_free_memory
 from app.repositories.jobs import JobRepository
 from app.services.options import onboarding_config
 
@@ -141,8 +142,11 @@ def run_onboarding_job(job_id: str, deps: JobDeps, *, local_cancel: LocalCancel 
     if claim is None:
         return JobOutcome.SKIPPED
     log.info("onboarding started", extra={"job_id": job_id, "object_id": claim.object_id, "attempt": claim.attempts})
-    with _Heartbeat(deps, job_id, max(0.5, deps.settings.job_lease_s / 4)):
-        return _execute(job_id, deps, claim, local_cancel)
+    try:
+        with _Heartbeat(deps, job_id, max(0.5, deps.settings.job_lease_s / 4)):
+            return _execute(job_id, deps, claim, local_cancel)
+    finally:
+        release_free_memory()  # the job's renders and embeddings were freed in this thread's arena
 
 
 def _execute(job_id: str, deps: JobDeps, claim: _Claim, local_cancel: LocalCancel | None) -> JobOutcome:

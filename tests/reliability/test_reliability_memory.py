@@ -1,6 +1,7 @@
 """Onboarding one object after another does not grow the service's memory: each job's
 renderer is closed with the job (pyrender on OSMesa keeps memory per render, ~3 MB for a lit
-256 px template, until its GL context is destroyed)."""
+256 px template, until its GL context is destroyed), and each job ends by handing its freed heap
+back to the OS (glibc keeps it in the job thread's arena otherwise: +-50 MB from job to job)."""
 
 from __future__ import annotations
 
