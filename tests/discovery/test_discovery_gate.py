@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 from scipy.spatial.distance import pdist
 
-from zeropose.discovery.gate import fits_in_diameter, robust_extent_mm, trim_outliers
+from zeropose.discovery.gate import ProposalExtent, fits_in_diameter, robust_extent_mm, trim_outliers
 
 
 def _visible_sphere(rng, diameter=100.0, n=3000, noise=1.0, centre=(20.0, -30.0, 800.0)):
@@ -83,3 +83,38 @@ def test_degenerate_inputs():
         fits_in_diameter(np.zeros((5, 3)), 0.0)
     with pytest.raises(ValueError, match="quantile"):
         fits_in_diameter(np.zeros((5, 3)), 10.0, quantile=0.0)
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_proposal_extent_answers_as_the_exact_extent(seed):
+    """The bounding-box shortcut never changes an answer: for limits all around the extent
+    (below the box's longest side, between side and diagonal, above the diagonal) ``at_most``
+    equals ``robust_extent_mm(points) <= limit``; one ProposalExtent judges many diameters."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(3, 3000))
+    pts = rng.normal(size=(n, 3)) * rng.uniform(5, 80, 3) + np.array([0.0, 0.0, 800.0])
+    if seed % 2:
+        pts[: n // 20] += rng.uniform(-900, 900, (n // 20, 3))  # strays for the trim to drop
+    exact = robust_extent_mm(pts)
+    pe = ProposalExtent(pts)
+    core = trim_outliers(pts)
+    span = core.max(axis=0) - core.min(axis=0)
+    side, diag = float(span.max()), float(np.linalg.norm(span))
+    assert side - 1e-9 <= exact <= diag + 1e-9
+    limits = np.concatenate([np.linspace(0.5 * side, 1.5 * diag, 41), [exact, np.nextafter(exact, 0.0), side, diag]])
+    for limit in limits:  # a fresh one each (the shortcut is only taken before the hull is made)
+        assert ProposalExtent(pts).at_most(limit) == (exact <= limit), (limit, exact, side, diag)
+    for limit in rng.permutation(limits):  # and one judging them all
+        assert pe.at_most(limit) == (exact <= limit), (limit, exact, side, diag)
+    assert pe.extent_mm == exact
+    for d in np.linspace(0.3 * exact, 2.0 * exact, 12):
+        assert ProposalExtent(pts).fits(d, 0.25) == fits_in_diameter(pts, d, 0.25)
+
+
+def test_proposal_extent_without_enough_points_fits_everything():
+    pe = ProposalExtent(np.array([[0.0, 0.0, 500.0], [np.nan, 0.0, 1.0], [1000.0, 0.0, 500.0]]))
+    assert pe.fits(1.0) and pe.at_most(0.0) and pe.extent_mm == 0.0
+    with pytest.raises(ValueError, match="diameter_mm"):
+        pe.fits(-1.0)
+    with pytest.raises(ValueError, match="points_cam_mm"):
+        ProposalExtent(np.zeros((4, 2)))

@@ -86,6 +86,62 @@ def robust_extent_mm(
     return _max_pairwise_distance(trim_outliers(points_cam_mm, quantile, outlier_factor, max_outlier_fraction))
 
 
+class ProposalExtent:
+    """One proposal's lifted points (N, 3) float mm, judged against one or more diameters.
+
+    The robust core (see ``trim_outliers``) is made once. Most judgements are then settled by
+    its bounding box alone: the largest pairwise distance is at least the box's longest side
+    and at most its diagonal; only a limit in between needs the convex hull (computed once,
+    on first need). The answers are those of comparing :func:`robust_extent_mm` with the
+    limit (the box shortcut is used only where that function is exact: <= 4,096 points, and
+    with a 1e-9 relative margin for rounding).
+    """
+
+    def __init__(
+        self,
+        points_cam_mm: np.ndarray,
+        quantile: float = 0.95,
+        outlier_factor: float = 3.0,
+        max_outlier_fraction: float = 0.15,
+    ) -> None:
+        pts = check_shape("points_cam_mm", points_cam_mm, (None, 3))
+        # fewer than 3 finite points: nothing to judge, every diameter fits
+        self._judged = int(np.all(np.isfinite(pts), axis=1).sum()) >= 3
+        self._core = trim_outliers(pts, quantile, outlier_factor, max_outlier_fraction) if self._judged else pts[:0]
+        self._extent: float | None = None
+        self._side = self._diagonal = 0.0
+        self._box_ok = 2 <= len(self._core) <= _MAX_POINTS
+        if self._box_ok:
+            span = self._core.max(axis=0) - self._core.min(axis=0)
+            self._side, self._diagonal = float(span.max()), float(np.sqrt((span * span).sum()))
+
+    @property
+    def extent_mm(self) -> float:
+        """:func:`robust_extent_mm` of the points (0 when there is nothing to judge)."""
+        if self._extent is None:
+            self._extent = _max_pairwise_distance(self._core) if self._judged else 0.0
+        return self._extent
+
+    def at_most(self, limit_mm: float) -> bool:
+        """Whether the robust extent is <= ``limit_mm`` (True when there is nothing to judge)."""
+        if not self._judged:
+            return True
+        if self._box_ok and self._extent is None:
+            if self._diagonal <= limit_mm * (1.0 - 1e-9):
+                return True
+            if self._side > limit_mm * (1.0 + 1e-9):
+                return False
+        return self.extent_mm <= limit_mm
+
+    def fits(self, diameter_mm: float, tolerance: float = 0.2) -> bool:
+        """See :func:`fits_in_diameter`."""
+        if not np.isfinite(diameter_mm) or diameter_mm <= 0:
+            raise ValueError(f"diameter_mm must be finite and > 0, got {diameter_mm}")
+        if tolerance < 0:
+            raise ValueError(f"tolerance must be >= 0, got {tolerance}")
+        return self.at_most(diameter_mm * (1.0 + tolerance))
+
+
 def fits_in_diameter(
     points_cam_mm: np.ndarray,
     diameter_mm: float,
@@ -98,14 +154,11 @@ def fits_in_diameter(
 
     True when the robust extent (see ``trim_outliers``) is at most ``diameter_mm * (1 +
     tolerance)``. Small extents always pass (occlusion); fewer than 3 finite points pass
-    (nothing to judge).
+    (nothing to judge). To judge one proposal against several objects, make one
+    :class:`ProposalExtent` and call its ``fits``.
     """
     if not np.isfinite(diameter_mm) or diameter_mm <= 0:
         raise ValueError(f"diameter_mm must be finite and > 0, got {diameter_mm}")
     if tolerance < 0:
         raise ValueError(f"tolerance must be >= 0, got {tolerance}")
-    pts = check_shape("points_cam_mm", points_cam_mm, (None, 3))
-    if int(np.all(np.isfinite(pts), axis=1).sum()) < 3:
-        return True
-    extent = robust_extent_mm(pts, quantile, outlier_factor, max_outlier_fraction)
-    return extent <= diameter_mm * (1.0 + tolerance)
+    return ProposalExtent(points_cam_mm, quantile, outlier_factor, max_outlier_fraction).fits(diameter_mm, tolerance)

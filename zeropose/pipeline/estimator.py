@@ -14,7 +14,7 @@ import numpy as np
 from zeropose.discovery.association import associate, frame_baseline
 from zeropose.discovery.base import Proposal
 from zeropose.discovery.containment import suppress_contained
-from zeropose.discovery.gate import fits_in_diameter
+from zeropose.discovery.gate import ProposalExtent
 from zeropose.discovery.nms import mask_nms
 from zeropose.geometry.camera import backproject
 from zeropose.orientation.patch_matching import PatchIndex, indexed_patch_scores, top_k
@@ -154,7 +154,7 @@ class Estimator:
         baseline = frame_baseline(assoc.object_scores) if cfg.id_ranking == "frame" and len(sets) > 1 else None
         cands: list[_Candidate] = []
         for i, p in enumerate(proposals):
-            pts = None
+            extent = None  # the proposal's 3D extent, made on first need, judged per object
             for n in assoc.ranked_objects(i, baseline):
                 score = float(assoc.object_scores[i, n])
                 if score < cfg.score_threshold:
@@ -162,9 +162,9 @@ class Estimator:
                         break  # ranked by raw score: the rest are lower still
                     continue
                 if cfg.gate_3d:
-                    if pts is None:
-                        pts = _lifted(frame, p.mask, 2000, cfg.seed)
-                    if not fits_in_diameter(pts, sets[n].diameter, cfg.gate_tolerance):
+                    if extent is None:
+                        extent = ProposalExtent(_lifted(frame, p.mask, 2000, cfg.seed))
+                    if not extent.fits(sets[n].diameter, cfg.gate_tolerance):
                         continue
                 cands.append(_Candidate(p.mask, int(n), score, int(assoc.object_template_index[i, n]), i))
                 break
