@@ -1,6 +1,8 @@
 """BOP19 evaluation on a fixed synthetic dataset: the DOR pipeline vs the global-registration
 baseline, and DOR ablations (no viewpoint filtering, no normalisation, top-1 vs top-5, GT masks
-instead of discovery).
+instead of discovery), and DOR with grey CAD: every model onboarded with its colours removed
+while the scenes keep theirs (``EvalConfig.grey_cad``), what untextured plant CAD meets on
+coloured parts (the HOPE and TYO-L models are coloured; the shared YCB-V ones are grey both ways).
 
 The dataset (made once with ``zeropose.synth`` from the shared real meshes, then reused from
 ``benchmarks/.data/``) interleaves tabletop scenes (light occlusion) and piled bin scenes
@@ -172,6 +174,7 @@ def main() -> None:
 
         run("DOR (top-5)", base_cfg)
         run("baseline", replace(base_cfg, method="baseline"))
+        run("DOR, grey CAD", replace(base_cfg, grey_cad=True))
         n = args.ablation_frames
         sub = replace(base_cfg, max_images=n)
         run("no viewpoint filtering", replace(sub, viewpoint_filtering=False))
@@ -181,7 +184,9 @@ def main() -> None:
 
         dor, bl = runs["DOR (top-5)"], runs["baseline"]
         b_row = _row("baseline", len(bl.images), bl.scores, bl.map, bl.seconds_per_image)
-        rows = [b_row, _row("DOR (top-5)", len(dor.images), dor.scores, dor.map, dor.seconds_per_image, b_row)]
+        grey = runs["DOR, grey CAD"]
+        rows = [b_row, _row("DOR (top-5)", len(dor.images), dor.scores, dor.map, dor.seconds_per_image, b_row),
+                _row("DOR, grey CAD", len(grey.images), grey.scores, grey.map, grey.seconds_per_image, b_row)]
         bs = score_subset(folder, bl, n, renderer=renderer)
         ds_ = score_subset(folder, dor, n, renderer=renderer)
         bs_row = _row(f"baseline [first {n}]", n, bs.scores, bs.map, bs.seconds_per_image)
@@ -202,6 +207,8 @@ def main() -> None:
     e = dor.errors
     print(f"DOR matched {e.n_matched}/{e.n_valid_gt}: MSSD median {e.mssd_mm_median:.1f} mm, viewpoint error of the chosen "
           f"template median {e.viewpoint_template_deg_median:.1f} deg (mean {e.viewpoint_template_deg_mean:.1f})")
+    print("per object AR, DOR / DOR with grey CAD: " + ", ".join(
+        f"obj {k} {v.ar:.3f} / {grey.scores.per_object[k].ar:.3f}" for k, v in dor.scores.per_object.items()))
     print("DOR per visibility bucket: " + ", ".join(f"{k} AR {v.ar:.3f} (n={v.n_targets})" for k, v in dor.scores.per_visibility.items()))
     print("ratios (x_base) are against the baseline on the same frames; s_per_img is wall-clock per image on this machine")
     print(f"dataset {'generated' if t_data > 5 else 'reused'} ({info['generated_s']:.0f} s when generated); "

@@ -105,6 +105,9 @@ class EstimateOptions(BaseModel):
     score_threshold: float | None = Field(None, ge=-1.0, le=1.0, description="Minimum image-level similarity.")
     max_instances: int | None = Field(None, ge=1, le=1000)
     min_depth_fit: float | None = Field(None, ge=0.0, le=1.0, description="Drop poses that fit the depth worse.")
+    grey_cad_colour: Literal["ignore", "match"] | None = Field(
+        None, description="Objects whose CAD has no colour: compare shape only ('ignore', the default) or the grey "
+                          "too ('match': for parts that really are plain grey).")
 
     def overrides(self) -> dict[str, Any]:
         return {k: v for k, v in self.model_dump().items() if v is not None}

@@ -168,6 +168,8 @@ def test_not_ready_object_is_409_naming_it(idle_app, pending_object):
         ({"depth_scale": 0.1}, "params.K"),
         ({"K": K, "options": {"top_k": 0}}, "params.options.top_k"),
         ({"K": K, "options": {"bogus": 1}}, "params.options.bogus"),
+        ({"K": K, "options": {"grey_cad_colour": "blue"}}, "params.options.grey_cad_colour"),
+        ({"K": K, "options": {"min_depth_fit": 1.5}}, "params.options.min_depth_fit"),
     ],
 )
 def test_bad_params_are_422_naming_the_field(idle_app, params, field):
@@ -313,3 +315,16 @@ def test_a_body_that_does_not_arrive_in_time_is_408(app_factory, mode):
         assert start["status"] == 408 and body["code"] == "request_timeout" and "body_timeout_s" in body["detail"]
         # a normal request on the same app is unaffected
         assert client.get("/v1/objects", headers=auth(keys["onboard"])).status_code == 200
+
+
+def test_every_documented_estimate_option_is_a_pipeline_option():
+    """Each field of EstimateOptions, at a valid value, is accepted by PipelineConfig (an option
+    the API documents but the pipeline does not know would answer 422 to a valid request)."""
+    from app.api.schemas import EstimateOptions
+    from zeropose.pipeline import PipelineConfig
+
+    valid = {"top_k": 3, "score_threshold": 0.5, "max_instances": 4, "min_depth_fit": 0.6, "grey_cad_colour": "match"}
+    assert set(valid) == set(EstimateOptions.model_fields)  # a new option needs a value here
+    overrides = EstimateOptions(**valid).overrides()
+    cfg = PipelineConfig().with_overrides(**overrides)
+    assert {k: getattr(cfg, k) for k in overrides} == valid

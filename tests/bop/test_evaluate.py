@@ -171,6 +171,25 @@ def test_dor_end_to_end_and_template_cache(work, renderer, gt_mask_result):
     assert len(list(work["cache"].glob("*.npz"))) == 2
 
 
+def test_grey_cad_onboards_grey_templates_cached_apart(tmp_path, work, renderer):
+    from zeropose.onboarding import load_template_set
+
+    def run(name, **kw):
+        cfg = replace(_cfg(work, name, gt_masks=True, top_k=2, max_images=1, **kw), cache_dir=tmp_path / "cache")
+        return evaluate_dataset(work["ds"], cfg, renderer=renderer)
+
+    colour = run("c")
+    grey = run("g", grey_cad=True)
+    _check_scores_in_unit_interval(grey)
+    assert grey.label == "zeropose-dor-gtmasks-greycad-top2-t12"
+    assert grey.onboarding_cache_hits == 0  # the coloured templates just made are not reused
+    sets = [load_template_set(p) for p in (tmp_path / "cache").glob("*.npz")]
+    assert len(sets) == 4 and sorted(ts.has_colors for ts in sets) == [False, False, True, True]
+    again = run("g2", grey_cad=True)
+    assert again.onboarding_cache_hits == 2 and again.scores.ar == grey.scores.ar
+    assert colour.onboarding_cache_hits == 0
+
+
 @pytest.fixture(scope="module")
 def baseline_result(work, renderer):
     return evaluate_dataset(work["ds"], _cfg(work, "base", method="baseline"), renderer=renderer)
@@ -252,8 +271,10 @@ def test_template_cache_key_tracks_mesh_bytes_and_config(tmp_path):
         template_cache_key(a, replace(cfg, num_templates=42), "handcrafted", "1"),
         template_cache_key(a, replace(cfg, geometry=registration_config_for(False, 50.0)), "handcrafted", "1"),
         template_cache_key(a, cfg, "handcrafted", "2"),
+        template_cache_key(a, cfg, "handcrafted", "1", grey=True),
     }
-    assert k not in others and len(others) == 4
+    assert k not in others and len(others) == 5
+    assert template_cache_key(a, cfg, "handcrafted", "1", grey=False) == k  # existing caches stay valid
 
 
 def test_eval_config_validation_and_labels():
@@ -266,3 +287,6 @@ def test_eval_config_validation_and_labels():
     assert EvalConfig().method_label == "zeropose-dor"
     assert EvalConfig(viewpoint_filtering=False, normalization=False, top_k=1).method_label == "zeropose-dor-novpf-nonorm-top1"
     assert EvalConfig(label="my_method").method_label == "my-method"
+    assert EvalConfig(grey_cad=True).method_label == "zeropose-dor-greycad"
+    with pytest.raises(ValueError, match="grey_cad"):
+        EvalConfig(method="baseline", grey_cad=True)

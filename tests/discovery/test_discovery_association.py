@@ -121,3 +121,24 @@ def test_frame_baseline_needs_enough_proposals_and_a_matrix():
     assert frame_baseline(np.ones((8, 3))).shape == (3,)
     with pytest.raises(ValueError, match=r"\(M, N\)"):
         frame_baseline(np.ones(5))
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_per_object_proposal_embeddings(seed):
+    """One proposal array per object: each object's column is scored against its own array
+    (the same array for all gives the single-array result, bit for bit)."""
+    rng = np.random.default_rng(seed)
+    templates = _templates(rng, n_objects=3, c=16)
+    q = rng.normal(size=(9, 16)).astype(np.float32)
+    other = rng.normal(size=(9, 16)).astype(np.float32)
+    single = associate(q, templates)
+    same = associate([q, q, q], templates)
+    for f in ("object_index", "template_index", "score", "object_scores", "object_template_index"):
+        np.testing.assert_array_equal(getattr(single, f), getattr(same, f))
+    mixed = associate([q, other, q], templates)
+    np.testing.assert_array_equal(mixed.object_scores[:, [0, 2]], single.object_scores[:, [0, 2]])
+    np.testing.assert_array_equal(mixed.object_scores[:, 1], associate(other, templates).object_scores[:, 1])
+    with pytest.raises(ValueError, match="one .* per object"):
+        associate([q, q], templates)
+    with pytest.raises(ValueError, match=r"proposal_emb\[1\].*\(8, 16\)"):
+        associate([q, q[:8], q], templates)

@@ -64,3 +64,19 @@ def test_model_fields(box_model):
     assert box_model.vertices.dtype == np.float64
     assert box_model.units == "mm" and box_model.source_format == "ply"
     assert box_model.warnings == ()
+
+
+def test_without_colour_keeps_the_geometry_and_greys_the_mesh():
+    from zeropose.mesh.visuals import has_color
+
+    box = trimesh.creation.box(SIZE)
+    box.visual.vertex_colors = np.random.default_rng(0).integers(0, 255, (len(box.vertices), 4), dtype=np.uint8)
+    model = load_mesh(box.export(file_type="ply"), "mm", file_type="ply")
+    assert model.has_color
+    grey = model.without_colour()
+    assert not grey.has_color and not has_color(grey.mesh)
+    np.testing.assert_array_equal(grey.vertices, model.vertices)
+    np.testing.assert_array_equal(grey.faces, model.faces)
+    assert grey.content_hash == model.content_hash and grey.info == model.info
+    assert any("colours removed" in w for w in grey.warnings)
+    assert model.has_color and has_color(model.mesh)  # the original is left as it was

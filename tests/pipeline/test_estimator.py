@@ -185,3 +185,64 @@ def test_estimator_caches_do_not_keep_template_sets_alive(world):
     gc.collect()
     assert ref() is None  # evicted by its owner (e.g. the service's LRU): gone, with its cache entries
     assert len(est._patch_cache) == 0 and len(est._full_cache) == 0
+
+
+@pytest.fixture(scope="module")
+def grey_sets():
+    """Objects A and B onboarded from their CAD with the colours removed (the scene keeps them)."""
+    from scenes import object_a, object_b
+
+    from zeropose.mesh import load_mesh
+    from zeropose.onboarding import OnboardingConfig, onboard
+    from zeropose.render import Renderer
+
+    ren = Renderer()
+    try:
+        return [onboard(load_mesh(m.export(file_type="ply"), units="mm", file_type="ply").without_colour(),
+                        OnboardingConfig(num_templates=42), object_id=oid, renderer=ren)
+                for oid, m in (("A", object_a()), ("B", object_b()))]
+    finally:
+        ren.close()
+
+
+def _correct(result, truth, sets) -> int:
+    return sum(1 for _, _, best, _ in _match(result, truth, sets) if best is not None and best[0] < 5.0 and best[1] < 5.0)
+
+
+def test_grey_cad_is_compared_without_colour(world, grey_sets):
+    """Grey CAD of coloured parts: comparing without colour ("ignore", the default) finds every
+    instance with its id and pose; comparing the grey ("match") finds fewer."""
+    _, scene, truth, K = world
+    assert not any(ts.has_colors for ts in grey_sets)
+    frame = Frame.create(scene.rgb, scene.depth, K, 1.0)
+    ignore = Estimator(PipelineConfig()).estimate(frame, grey_sets)
+    match = Estimator(PipelineConfig(grey_cad_colour="match")).estimate(frame, grey_sets)
+    assert _correct(ignore, truth, grey_sets) == len(truth), [(i.object_id, i.bbox) for i in ignore.instances]
+    assert _correct(match, truth, grey_sets) < len(truth)
+
+
+def test_coloured_cad_is_compared_with_colour(world, estimator):
+    """The setting changes nothing for objects whose CAD has colour."""
+    sets, scene, truth, K = world
+    assert all(ts.has_colors for ts in sets)
+    frame = Frame.create(scene.rgb, scene.depth, K, 1.0)
+    a = estimator.estimate(frame, sets)
+    b = Estimator(PipelineConfig(grey_cad_colour="match")).estimate(frame, sets)
+    assert [(i.object_id, i.score, i.bbox) for i in a.instances] == [(i.object_id, i.score, i.bbox) for i in b.instances]
+    with pytest.raises(ValueError, match="grey_cad_colour"):
+        PipelineConfig(grey_cad_colour="maybe")
+
+
+def test_min_depth_fit_drops_the_poses_that_fit_worse(world, estimator):
+    sets, scene, truth, K = world
+    depth = add_depth_noise(scene.depth, np.random.default_rng(1))
+    frame = Frame.create(scene.rgb, depth, K, 1.0)
+    every = estimator.estimate(frame, sets)
+    fits = sorted(i.pose.depth_fit for i in every.instances if i.pose is not None)
+    cut = fits[len(fits) // 2]  # the median: some poses fall under it
+    kept = estimator.estimate(frame, sets, {"min_depth_fit": cut})
+    assert kept.instances and all(i.pose.depth_fit >= cut for i in kept.instances)
+    assert {(i.object_id, i.bbox) for i in kept.instances} == {
+        (i.object_id, i.bbox) for i in every.instances if i.pose is not None and i.pose.depth_fit >= cut}
+    with pytest.raises(ValueError, match="min_depth_fit"):
+        PipelineConfig(min_depth_fit=1.5)

@@ -248,3 +248,36 @@ def test_untextured_cad_warning_only_for_grey_cad_with_the_weight_free_backend()
     assert untextured_cad_warning(False, "dinov2") is None
     text = untextured_cad_warning(False, "handcrafted")
     assert "no colours or texture" in text and "dinov2" in text
+
+
+def _flat_crop(seed: int, colour) -> tuple[np.ndarray, np.ndarray]:
+    """One polygon of a single flat colour on black: (224, 224, 3) uint8, (224, 224) bool."""
+    rng = np.random.default_rng(seed)
+    mask = np.zeros((S, S), np.uint8)
+    ang = np.sort(rng.uniform(0, 2 * np.pi, 5))
+    pts = np.stack([112 + 90 * np.cos(ang), 112 + 70 * np.sin(ang)], 1).astype(np.int32)
+    cv2.fillPoly(mask, [pts], 1)
+    img = np.zeros((S, S, 3), np.uint8)
+    img[mask > 0] = colour
+    return img, mask > 0
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_colour_free_ignores_the_hue_of_a_flat_part(backend, seed):
+    """The same shape in red, blue and grey: colour-free vectors agree, full ones do not; the
+    colour dims are zero and every vector has unit norm."""
+    crops, masks = zip(*(_flat_crop(seed, c) for c in ((200, 40, 40), (40, 60, 200), (128, 128, 128))))
+    full = backend.embed(np.stack(crops), np.stack(masks))
+    free = backend.colour_free(full)
+    keep_image, keep_patch = backend._non_colour_dims()
+    assert 0 < keep_image.sum() < len(keep_image) and 0 < keep_patch.sum() < len(keep_patch)
+    assert np.all(free.image[:, keep_image == 0] == 0) and np.all(free.patches[..., keep_patch == 0] == 0)
+    np.testing.assert_allclose(np.linalg.norm(free.image, axis=1), 1.0, atol=1e-5)
+    np.testing.assert_allclose(np.linalg.norm(free.patches, axis=2), 1.0, atol=1e-5)
+    np.testing.assert_array_equal(free.patch_valid, full.patch_valid)
+    for i, j in ((0, 1), (0, 2), (1, 2)):
+        assert float(free.image[i] @ free.image[j]) > 0.98
+        assert float(full.image[i] @ full.image[j]) < float(free.image[i] @ free.image[j]) - 0.05
+    # embeddings whose colour blocks were already zero do not move
+    again = backend.colour_free(free)
+    np.testing.assert_allclose(again.image, free.image, atol=1e-6)

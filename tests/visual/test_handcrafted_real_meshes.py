@@ -37,7 +37,10 @@ def real_embedded(real_data):
     paths = {k: real_data / v for k, v in MESHES.items()}
     if not all(p.is_file() for p in paths.values()):
         pytest.skip("real meshes missing")
-    logging.getLogger("trimesh").setLevel(logging.CRITICAL)  # YCB-V textures are not shipped
+    # YCB-V textures are not shipped: quiet trimesh's complaint while this fixture loads them,
+    # and give the level back (left at CRITICAL it hid the missing-texture note from
+    # zeropose.mesh.load_mesh in every later test of the process)
+    trimesh_log = logging.getLogger("trimesh")
     try:
         views = Views()
     except Exception as exc:
@@ -47,7 +50,12 @@ def real_embedded(real_data):
     out = {}
     try:
         for name, path in paths.items():
-            mesh = trimesh.load(path, force="mesh")
+            old_level = trimesh_log.level
+            trimesh_log.setLevel(logging.CRITICAL)
+            try:
+                mesh = trimesh.load(path, force="mesh")
+            finally:
+                trimesh_log.setLevel(old_level)
             t = template_crops(views, mesh, icosphere_dirs(), Light(intensity=7.5, ambient=0.9))
             s = scene_crops(views, mesh, random_dirs(N_SCENE, rng), rng, max_roll=180.0, light_scale=2.5)
             out[name] = (be.embed(t[0], t[1]), be.embed(s[0], s[1]), t[2], s[2])

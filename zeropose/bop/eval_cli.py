@@ -18,7 +18,7 @@ def _handler(args: argparse.Namespace) -> int:
 
     cfg = EvalConfig(
         split=args.split, targets_file=args.targets, cache_dir=args.cache, method=args.method,
-        num_templates=args.templates, gt_masks=args.gt_masks, viewpoint_filtering=not args.no_viewpoint_filtering,
+        num_templates=args.templates, gt_masks=args.gt_masks, grey_cad=args.grey_cad, viewpoint_filtering=not args.no_viewpoint_filtering,
         normalization=not args.no_normalization, top_k=args.top_k, max_images=args.max_images,
         visual_backend=args.visual, proposal_backend=args.proposals, reference_radius_mm=args.reference_radius,
         vsd=not args.no_vsd, label=args.label, progress=not args.no_progress,
@@ -51,6 +51,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--method", default="dor", choices=["dor", "baseline"],
                    help="dor: the ZeroPose pipeline; baseline: FPFH + RANSAC + ICP of the whole model against the whole scene")
     p.add_argument("--gt-masks", action="store_true", help="feed GT mask_visib masks instead of discovery")
+    p.add_argument("--grey-cad", action="store_true",
+                   help="onboard the models with their colours removed (the scenes keep theirs): untextured CAD")
     p.add_argument("--no-viewpoint-filtering", action="store_true", help="ablation: register against the whole model cloud")
     p.add_argument("--no-normalization", action="store_true",
                    help="ablation: registration lengths in mm for a fixed reference radius (see --reference-radius)")

@@ -32,6 +32,8 @@ class EvalConfig:
     baseline_voxel_frac: baseline voxel = this x object diameter; baseline_plane_mm: inlier
       distance of the dominant-plane removal (0 = keep the whole cloud); baseline_model_points:
       points sampled on the whole CAD surface for the baseline.
+    grey_cad: onboard the models with their colours removed (uniform grey) while the scenes keep
+      theirs: what untextured plant CAD meets on coloured real parts (dor only).
     vsd: compute AR_VSD (renders every estimate and GT). max_images: first N target images.
     label: method name in file names and the report (None = derived from the options).
     max_model_points: model vertices used by MSSD / MSPD (deterministic subsample above it).
@@ -45,6 +47,7 @@ class EvalConfig:
     method: str = "dor"
     num_templates: int = 42
     gt_masks: bool = False
+    grey_cad: bool = False
     viewpoint_filtering: bool = True
     normalization: bool = True
     top_k: int = 5
@@ -77,10 +80,12 @@ class EvalConfig:
             raise ValueError(f"reference_radius_mm must be > 0, got {self.reference_radius_mm}")
         if self.method == "baseline" and self.gt_masks:
             raise ValueError("gt_masks applies to the dor method only")
+        if self.method == "baseline" and self.grey_cad:
+            raise ValueError("grey_cad applies to the dor method only (the baseline uses no appearance)")
 
     @property
     def method_label(self) -> str:
-        """Name used in file names: ``zeropose-dor[-gtmasks][-novpf][-nonorm][-topK][-tN]``."""
+        """Name used in file names: ``zeropose-dor[-gtmasks][-greycad][-novpf][-nonorm][-topK][-tN]``."""
         if self.label:
             return self.label.replace("_", "-")
         if self.method == "baseline":
@@ -88,6 +93,8 @@ class EvalConfig:
         parts = ["zeropose-dor"]
         if self.gt_masks:
             parts.append("gtmasks")
+        if self.grey_cad:
+            parts.append("greycad")
         if not self.viewpoint_filtering:
             parts.append("novpf")
         if not self.normalization:

@@ -188,7 +188,8 @@ def evaluate_dataset(dataset_dir: str | Path, config: EvalConfig | None = None, 
         sets, onboarding_s, hits, estimator = None, 0.0, 0, None
         if cfg.method == "dor":
             estimator = Estimator(pipe_cfg)
-            sets, onboarding_s, hits = onboard_all(ctx.models, ctx.mesh_files, onb_cfg, cache_dir, renderer, estimator.visual_backend)
+            sets, onboarding_s, hits = onboard_all(ctx.models, ctx.mesh_files, onb_cfg, cache_dir, renderer, estimator.visual_backend,
+                                                         cfg.grey_cad)
 
         pose_rows, seg_rows, images, ests_by_image = [], [], [], {}
         bar = _Progress(len(ctx.by_image), label, cfg.progress)

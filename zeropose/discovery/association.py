@@ -66,24 +66,42 @@ def _l2_normalise(x: np.ndarray) -> np.ndarray:
     return x / np.maximum(norm, 1e-12)
 
 
-def associate(proposal_emb: np.ndarray, template_embs: Sequence[np.ndarray]) -> Association:
+def _proposals(proposal_emb, n: int) -> list[np.ndarray]:
+    """One L2-normalised (M, C) float32 array per object (shared when one array is given)."""
+    several = isinstance(proposal_emb, (list, tuple))
+    arrays = [np.asarray(a) for a in proposal_emb] if several else [np.asarray(proposal_emb)]
+    if several and len(arrays) != n:
+        raise ValueError(f"proposal_emb needs one (M, C) array per object ({n}), got {len(arrays)}")
+    shape = arrays[0].shape
+    for j, a in enumerate(arrays):
+        what = f"proposal_emb[{j}]" if several else "proposal_emb"
+        if a.ndim != 2 or a.shape != shape:
+            raise ValueError(f"{what} must have shape (M, C) (the same for every object), got {tuple(a.shape)}")
+        if not np.all(np.isfinite(a)):
+            raise ValueError(f"{what} contains NaN or inf values")
+    normalised: dict[int, np.ndarray] = {}  # the same array given for several objects: normalised once
+    out = []
+    for a in arrays:
+        if id(a) not in normalised:
+            normalised[id(a)] = _l2_normalise(a.astype(np.float32))
+        out.append(normalised[id(a)])
+    return out if several else out * n
+
+
+def associate(proposal_emb: np.ndarray | Sequence[np.ndarray], template_embs: Sequence[np.ndarray]) -> Association:
     """Associate each proposal with its best object and template by cosine similarity.
 
-    proposal_emb (M, C) float32 image-level embeddings of the proposals; template_embs, one
-    (R_n, C) float32 array per prompted object (R_n >= 1 templates). Embeddings are
-    L2-normalised here again (zero vectors get cosine 0), so scaling any row changes nothing.
-    Ties go to the lower object / template index.
+    proposal_emb (M, C) float32 image-level embeddings of the proposals, or a list of N such
+    arrays, one per object (the proposals as compared with that object, e.g. without colour
+    for an object whose CAD has none); template_embs, one (R_n, C) float32 array per prompted
+    object (R_n >= 1 templates). Embeddings are L2-normalised here again (zero vectors get
+    cosine 0), so scaling any row changes nothing. Ties go to the lower object / template index.
     """
-    q = np.asarray(proposal_emb)
-    if q.ndim != 2:
-        raise ValueError(f"proposal_emb must have shape (M, C), got {tuple(q.shape)}")
     if len(template_embs) == 0:
         raise ValueError("template_embs must hold at least one object, got 0")
-    if not np.all(np.isfinite(q)):
-        raise ValueError("proposal_emb contains NaN or inf values")
-    c = q.shape[1]
-    q = _l2_normalise(q.astype(np.float32))
-    m, n = q.shape[0], len(template_embs)
+    n = len(template_embs)
+    qs = _proposals(proposal_emb, n)
+    m, c = qs[0].shape
     obj_scores = np.empty((m, n), dtype=np.float32)
     obj_tmpl = np.empty((m, n), dtype=np.int64)
     for j, t in enumerate(template_embs):
@@ -92,7 +110,7 @@ def associate(proposal_emb: np.ndarray, template_embs: Sequence[np.ndarray]) -> 
             raise ValueError(f"template_embs[{j}] must have shape (R, {c}) with R >= 1, got {tuple(t.shape)}")
         if not np.all(np.isfinite(t)):
             raise ValueError(f"template_embs[{j}] contains NaN or inf values")
-        sim = q @ _l2_normalise(t.astype(np.float32)).T  # (M, R_j)
+        sim = qs[j] @ _l2_normalise(t.astype(np.float32)).T  # (M, R_j)
         if m:
             best = np.argmax(sim, axis=1)
             obj_tmpl[:, j] = best

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import hashlib
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -62,6 +62,17 @@ class CadModel:
     def faces(self) -> np.ndarray:
         """(F, 3) int64 triangle indices."""
         return np.asarray(self.mesh.faces)
+
+    def without_colour(self) -> "CadModel":
+        """A copy whose mesh is uniform grey (trimesh's default colour, as for a CAD file without
+        colours or texture), ``has_color`` False; geometry, frame and ``content_hash`` unchanged.
+        For measuring what untextured CAD meets on coloured real parts."""
+        import trimesh
+
+        mesh = self.mesh.copy()
+        mesh.visual = trimesh.visual.ColorVisuals(mesh)
+        return replace(self, mesh=mesh, has_color=False,
+                       warnings=self.warnings + ("colours removed: the model is onboarded as grey CAD",))
 
     def sample_surface(self, n: int, seed: int = 0) -> np.ndarray:
         """``n`` points uniform over the surface (by area), (n, 3) float32 mm; same seed, same points."""

@@ -38,7 +38,8 @@ class PipelineConfig:
       fit measure (a fraction of the diameter is used when larger: ``depth_fit_tol_frac``).
     min_quality: beyond the paper, an instance whose pose quality (depth fit x silhouette fit x
       mask coverage, see :class:`PoseEstimate`) is below this is dropped (0 keeps all);
-      quality_weight blends it into the final score: score x (1 - w + w x quality).
+      quality_weight blends it into the final score: score x (1 - w + w x quality). min_depth_fit:
+      likewise for the depth fit alone (0 keeps all).
     max_misses_per_object: after this many rejected instances in a row for one object, its
       remaining (lower-scored) proposals are not registered (bounds the time per frame).
     min_visibility: beyond the paper, a proposal whose mask covers less than this fraction of
@@ -49,6 +50,12 @@ class PipelineConfig:
       0.1 (was 0.05): on the five real YCB-V frames a quarter fewer candidates reach
       registration (66 -> 46 over the five), bop_synth AR unchanged on the
       development set (0.612) and 0.609 -> 0.607 on the held-out set.
+    grey_cad_colour: beyond the paper, how an object whose CAD has no colour (grey templates) is
+      compared with the proposals: "ignore" compares shape, silhouette and texture only (the
+      visual backend's ``colour_free``, where it has one: the handcrafted one does), "match"
+      compares the grey too (right only when the real part is plain grey). Measured on
+      bop_synth with every model onboarded grey and coloured scenes (30 frames): AR 0.250 with
+      "match"; see benchmarks/README.md for "ignore" and for the sets whose CAD has colour.
     verify_flips: beyond the paper, also try the pose turned 180 degrees about each model axis
       (ICP-refined) and keep whichever explains depth (+ ``colour_weight`` x colour) best;
       ``verify_points`` scene points (a seeded subsample) are used by that ICP.
@@ -78,6 +85,7 @@ class PipelineConfig:
     depth_fit_tol_mm: float = 10.0
     depth_fit_tol_frac: float = 0.05
     min_quality: float = 0.25
+    min_depth_fit: float = 0.0
     quality_weight: float = 0.5
     max_misses_per_object: int = 6
     verify_flips: bool = True
@@ -85,6 +93,7 @@ class PipelineConfig:
     verify_points: int = 500
     min_score: float = 0.0
     min_visibility: float = 0.1
+    grey_cad_colour: str = "ignore"
     registration: RegistrationConfig = field(default_factory=RegistrationConfig)
     seed: int = 0
 
@@ -93,8 +102,13 @@ class PipelineConfig:
             raise ValueError(f"nms_iou must be in [0, 1], got {self.nms_iou}")
         if self.nms_stage not in ("discovery", "revised"):
             raise ValueError(f"nms_stage must be 'discovery' or 'revised', got {self.nms_stage!r}")
+        if self.grey_cad_colour not in ("ignore", "match"):
+            raise ValueError(f"grey_cad_colour must be 'ignore' or 'match', got {self.grey_cad_colour!r}")
         if self.id_ranking not in ("raw", "frame"):
             raise ValueError(f"id_ranking must be 'raw' or 'frame', got {self.id_ranking!r}")
+        for name in ("min_quality", "min_depth_fit"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if self.top_k < 1:
             raise ValueError(f"top_k must be >= 1, got {self.top_k}")
         if self.max_instances < 1:

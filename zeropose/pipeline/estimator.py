@@ -31,6 +31,7 @@ from zeropose.registration.embedding import compute_geometric_embedding
 from zeropose.registration.errors import RegistrationError
 from zeropose.registration.register import register
 from zeropose.render.crop import mask_bounds
+from zeropose.visual.base import VisualEmbeddings
 
 _MIN_EMBED_BATCH = 8  # fewer crops than this per worker task are not worth sending
 
@@ -48,6 +49,42 @@ class _Candidate:
     score: float
     best_template: int
     proposal_index: int
+
+
+@dataclass(frozen=True, eq=False)
+class _TemplateView:
+    """One object's templates as compared: image (R, C) float32 and the packed patches."""
+
+    image: np.ndarray
+    index: PatchIndex
+
+
+class _Comparable:
+    """A batch's embeddings as each prompted object compares them: as they are, or without
+    colour where ``free[n]`` (image vectors made at once, a proposal's patches on first need:
+    only candidates reach orientation); and each object's template view (internal)."""
+
+    def __init__(self, full: VisualEmbeddings, free: tuple[bool, ...], views: tuple[_TemplateView, ...], backend: Any) -> None:
+        self.full, self.free, self.views, self._backend = full, free, views, backend
+        self._image_cf = None
+        if any(free):
+            no_patches = VisualEmbeddings(full.image, full.patches[:, :0], full.patch_valid[:, :0])
+            self._image_cf = backend.colour_free(no_patches).image
+        self._patches_cf: dict[int, np.ndarray] = {}
+
+    def image(self, n: int) -> np.ndarray:
+        """(B, C) float32 image vectors as object n compares them."""
+        return self._image_cf if self.free[n] else self.full.image
+
+    def patches(self, n: int, i: int) -> np.ndarray:
+        """(P, C) float32 patch vectors of crop i as object n compares them."""
+        if not self.free[n]:
+            return self.full.patches[i]
+        hit = self._patches_cf.get(i)
+        if hit is None:
+            one = VisualEmbeddings(self.full.image[i : i + 1], self.full.patches[i : i + 1], self.full.patch_valid[i : i + 1])
+            hit = self._patches_cf[i] = self._backend.colour_free(one).patches[0]
+        return hit
 
 
 def _subsample(points: np.ndarray, cap: int, seed: int) -> np.ndarray:
@@ -148,9 +185,9 @@ class Estimator:
             timing["embedding"] = 0.0
             return [], None, 0
         t1 = time.perf_counter()
-        emb = self._embed_masks(frame.rgb, [p.mask for p in proposals])
+        emb = self._comparable(self._embed_masks(frame.rgb, [p.mask for p in proposals]), sets, cfg)
         timing["embedding"] = time.perf_counter() - t1
-        assoc = associate(emb.image, [ts.image_emb for ts in sets])
+        assoc = associate([emb.image(n) for n in range(len(sets))], [v.image for v in emb.views])
         baseline = frame_baseline(assoc.object_scores) if cfg.id_ranking == "frame" and len(sets) > 1 else None
         cands: list[_Candidate] = []
         for i, p in enumerate(proposals):
@@ -188,16 +225,28 @@ class Estimator:
             keep = keep[suppress_contained(stack[keep], scores[keep], cfg.suppress_parts)]
         return [items[k] for k in keep]
 
-    def _patch_index(self, ts: Any) -> PatchIndex:
-        """The object's packed valid template patches (built once per template set; the cache
-        holds the set weakly, so an evicted set and its index are freed together)."""
+    def _view(self, ts: Any, colour_free: bool) -> "_TemplateView":
+        """The object's template embeddings as compared (with or without colour) and its packed
+        valid template patches (built once per template set and view; the cache holds the set
+        weakly, so an evicted set and its index are freed together)."""
         with self._lock:
-            hit = self._patch_cache.get(ts)
+            hit = self._patch_cache.setdefault(ts, {}).get(colour_free)
         if hit is None:
-            hit = PatchIndex.build(ts.patch_emb, ts.patch_valid)
+            if colour_free:
+                cf = self.visual_backend.colour_free(VisualEmbeddings(ts.image_emb, ts.patch_emb, ts.patch_valid))
+                hit = _TemplateView(cf.image, PatchIndex.build(cf.patches, ts.patch_valid))
+            else:
+                hit = _TemplateView(ts.image_emb, PatchIndex.build(ts.patch_emb, ts.patch_valid))
             with self._lock:
-                self._patch_cache[ts] = hit
+                self._patch_cache[ts][colour_free] = hit
         return hit
+
+    def _comparable(self, emb: VisualEmbeddings, sets: Sequence[Any], cfg: PipelineConfig) -> "_Comparable":
+        """Proposal embeddings as each prompted object compares them: without colour for an
+        object whose CAD has none (``grey_cad_colour`` "ignore", a backend with ``colour_free``)."""
+        free = [cfg.grey_cad_colour == "ignore" and not ts.has_colors and hasattr(self.visual_backend, "colour_free")
+                for ts in sets]
+        return _Comparable(emb, tuple(free), tuple(self._view(ts, f) for ts, f in zip(sets, free)), self.visual_backend)
 
     def _full_model_embedding(self, ts: Any, cfg: PipelineConfig):
         with self._lock:
@@ -266,10 +315,11 @@ class Estimator:
             if masks is None and emb is not None:
                 emb_idx = [c.proposal_index for c in cands]
             else:
-                emb = self._embed_masks(frame.rgb, [c.mask for c in cands])
+                emb = self._comparable(self._embed_masks(frame.rgb, [c.mask for c in cands]), sets, cfg)
                 emb_idx = list(range(len(cands)))
             for c, ei in zip(cands, emb_idx):
                 ts = sets[c.object_pos]
+                view = emb.views[c.object_pos]
                 area, depth = _mask_depth(c.mask, frame.depth_mm)
 
                 def visibility(k: int) -> float:
@@ -279,10 +329,10 @@ class Estimator:
                 gate = masks is None and cfg.min_visibility > 0 and depth > 0
                 if gate and visibility(int(np.argmin(ts.mask_area))) < cfg.min_visibility:
                     continue
-                sp = indexed_patch_scores(emb.patches[ei], emb.patch_valid[ei], self._patch_index(ts))
+                sp = indexed_patch_scores(emb.patches(c.object_pos, ei), emb.full.patch_valid[ei], view.index)
                 k_idx = top_k(sp, len(sp))  # full ranking; the first top_k are the candidates
                 best = int(k_idx[0])
-                disc_score = c.score if masks is None else float(np.dot(emb.image[ei], ts.image_emb[best]))
+                disc_score = c.score if masks is None else float(np.dot(emb.image(c.object_pos)[ei], view.image[best]))
                 vis_k = [visibility(int(k)) for k in k_idx[: cfg.top_k]]
                 vis = vis_k[0]
                 # the most lenient of the candidate viewpoints decides whether it is too small
@@ -316,7 +366,7 @@ class Estimator:
                     continue
                 ts = sets[c.object_pos]
                 pose = self._register(frame, c, ts, k_idx, cfg, tasks[n], found)
-                rejected = pose is None or pose.quality < cfg.min_quality
+                rejected = pose is None or pose.quality < cfg.min_quality or pose.depth_fit < cfg.min_depth_fit
                 if rejected and masks is None:  # given masks are objects by the caller's word: keep them
                     misses[c.object_pos] = misses.get(c.object_pos, 0) + 1
                     continue

@@ -42,7 +42,10 @@ class VisualBackend(Protocol):
     Optional: a class attribute ``process_safe = True`` says the backend is pure and small to
     pickle, so an estimator with worker processes may embed a frame's proposals there
     (:mod:`zeropose.pipeline.embed_task`); backends without it (neural ones, holding weights on
-    a device) always embed in the estimator's process.
+    a device) always embed in the estimator's process. A method ``colour_free(embeddings) ->
+    VisualEmbeddings`` (the handcrafted backend has one) gives the same vectors without their
+    colour part, unit norm again; the estimator then compares an object whose CAD has no colour
+    on shape alone (``PipelineConfig.grey_cad_colour``). Backends without it compare as they are.
     """
 
     name: str
@@ -64,9 +67,10 @@ def untextured_cad_warning(has_color: bool, visual_backend: str) -> str | None:
     if has_color or visual_backend != "handcrafted":
         return None
     return ("the model has no colours or texture, so its templates are grey: the weight-free 'handcrafted' visual "
-            "backend then tells the object from clutter poorly (on real YCB-V frames the grey cracker box scored below "
-            "clutter and was not found). Use a model with vertex colours or its texture image, or the 'dinov2' visual "
-            "backend with its weights file")
+            "backend then compares it with the camera's view on shape alone and tells it from clutter poorly (synthetic "
+            "scenes of coloured parts onboarded grey: AR 0.44-0.50 against 0.61-0.64 with their colours; on real YCB-V "
+            "frames the grey cracker box was not found). Use a model with vertex colours or its texture image, or the "
+            "'dinov2' visual backend with its weights file")
 
 
 def create_visual_backend(name: str, **kwargs) -> VisualBackend:

@@ -173,6 +173,7 @@ class HandcraftedBackend:
         self._freqs = position_frequencies(cfg.position_dirs, tuple(cfg.position_scales))
         for arr in (self._cell_index, self._coords, self._centres, self._freqs):
             arr.setflags(write=False)
+        self._keep_dims: tuple[np.ndarray, np.ndarray] | None = None  # see _non_colour_dims
 
     # ------------------------------------------------------------------ public
     def embed(self, crops: np.ndarray, masks: np.ndarray) -> VisualEmbeddings:
@@ -200,7 +201,50 @@ class HandcraftedBackend:
             image[sl], patches[sl], valid[sl] = im, pa, va
         return VisualEmbeddings(image=image, patches=patches, patch_valid=valid)
 
+    def colour_free(self, emb: VisualEmbeddings) -> VisualEmbeddings:
+        """The same embeddings with the colour blocks (image ``colour``, patch ``colour1`` /
+        ``colour3``) zeroed and every vector L2-normalised again (a vector left all zero becomes
+        the fixed unit vector, as in ``embed``). Cosines between colour-free vectors compare
+        shape, silhouette and texture only: what grey CAD can say about a coloured part."""
+        image_keep, patch_keep = self._non_colour_dims()
+        return VisualEmbeddings(image=_renormalise(emb.image * image_keep), patches=_renormalise(emb.patches * patch_keep),
+                                patch_valid=emb.patch_valid)
+
     # ----------------------------------------------------------------- private
+    def _non_colour_dims(self) -> tuple[np.ndarray, np.ndarray]:
+        """(C,) float32 masks, 1 on the dims of the image / patch vectors that are not colour."""
+        cached = self._keep_dims
+        if cached is None:
+            # the block sizes follow from the config alone: embed one blank crop to read them
+            crops = np.zeros((1, CROP_SIZE, CROP_SIZE, 3), np.uint8)
+            masks = np.ones((1, CROP_SIZE, CROP_SIZE), bool)
+            sizes = self._block_sizes(crops, masks)
+            keep = []
+            for order, colour in ((self._image_order, ("colour",)), (self._patch_order, ("colour1", "colour3"))):
+                m = np.zeros(EMBED_DIM, np.float32)
+                at = 0
+                for name in order:
+                    k = sizes[name]
+                    if name not in colour:
+                        m[at : at + k] = 1.0
+                    at += k
+                keep.append(m)
+            cached = (keep[0], keep[1])
+            for arr in cached:
+                arr.setflags(write=False)
+            self._keep_dims = cached  # a benign race: every thread computes the same
+        return cached
+
+    def _block_sizes(self, crops: np.ndarray, masks: np.ndarray) -> dict[str, int]:
+        cfg = self.config
+        maps = compute_maps(crops, masks, factor=cfg.work_factor, max_wb_gain=cfg.max_wb_gain, sat_lo=cfg.sat_lo,
+                            sat_hi=cfg.sat_hi, dark_value=cfg.dark_value, grad_blur=cfg.grad_blur, grad_floor=cfg.grad_floor)
+        frame = mask_frame(maps.mask, self._coords, canonical_roll=cfg.canonical_roll)
+        cells = cell_histograms(maps, frame, self._cell_index, GRID)
+        pb = patch_blocks(cells, frame, self._centres, self._freqs, cfg.grad_eps, cfg.edge_eps)
+        ib = image_blocks(cells, maps.mask, self._coords, frame, cfg.texture_eps, cfg.spectrum_eps)
+        return {k: int(v.shape[-1]) for blocks in (pb, ib) for k, v in blocks.items()}  # the names differ
+
     def _check(self, crops: np.ndarray, masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         crops = np.asarray(crops)
         masks = np.asarray(masks)
@@ -240,6 +284,16 @@ class HandcraftedBackend:
         patches = _assemble([pb[k] for k in self._patch_order], [cfg.patch_weights[k] for k in self._patch_order])
         image = _assemble([ib[k] for k in self._image_order], [cfg.image_weights[k] for k in self._image_order])
         return image, patches, valid
+
+
+def _renormalise(v: np.ndarray) -> np.ndarray:
+    """Rows (..., C) float32 L2-normalised; an all-zero row becomes the fixed unit vector."""
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    out = np.where(n > 1e-8, v / np.maximum(n, 1e-12), 0.0).astype(np.float32)
+    empty = n[..., 0] <= 1e-8
+    if np.any(empty):
+        out[empty, EMBED_DIM - 1] = 1.0
+    return out
 
 
 def _assemble(blocks: list[np.ndarray], weights: list[float]) -> np.ndarray:
