@@ -6,7 +6,7 @@ Frame: the real YCB-V frame 000001 (640x480, depth 0.1 mm). Objects: the shared 
 topped up with procedural parts to reach 8. Accuracy of both methods: benchmarks/bop_synth.py.
 Each object count is timed in-process and, with ``--workers N`` (default 2, 0 = skip), with the
 per-candidate pose searches in N worker processes (same instances, same bits).
-Usage: python benchmarks/estimate.py [--repeats 3] [--workers 2]
+Usage: python benchmarks/estimate.py [--repeats 3] [--workers 2] [--grey-cad-colour ignore|match]
 """
 
 from __future__ import annotations
@@ -43,10 +43,12 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--workers", type=int, default=2, help="worker processes of the second DOR column (0: skip it)")
+    ap.add_argument("--grey-cad-colour", default="ignore", choices=["ignore", "match"],
+                    help="PipelineConfig.grey_cad_colour (the YCB-V cracker box and can are grey CAD)")
     args = ap.parse_args()
     from zeropose.geometry import backproject
     from zeropose.io import read_depth, read_rgb
-    from zeropose.pipeline import Estimator, Frame
+    from zeropose.pipeline import Estimator, Frame, PipelineConfig
     from zeropose.pipeline.workers import WorkerPool
     from zeropose.registration import RegistrationConfig, global_registration_baseline
     from zeropose.render import Renderer
@@ -59,13 +61,14 @@ def main() -> None:
     models, sets = _objects(renderer)
     renderer.close()
     print(f"onboarded {len(sets)} objects in {time.perf_counter() - t0:.1f} s (not part of the per-frame figures)")
-    est = Estimator()
+    cfg = PipelineConfig(grey_cad_colour=args.grey_cad_colour)
+    est = Estimator(cfg)
     est.estimate(frame, sets[:1])  # warm: imports, caches
     pool = WorkerPool(args.workers) if args.workers > 0 else None
     par = None
     if pool is not None:
         pool.start()
-        par = Estimator(visual=est.visual_backend, proposals=est.proposal_backend, workers=pool)
+        par = Estimator(cfg, visual=est.visual_backend, proposals=est.proposal_backend, workers=pool)
         par.estimate(frame, sets[:1])
     scene = backproject(frame.depth_mm, frame.K)
     rows = []

@@ -12,7 +12,9 @@ from zeropose.registration.config import RegistrationConfig
 class PipelineConfig:
     """Knobs of Discovery -> Orientation -> Registration.
 
-    score_threshold: minimum image-level cosine for a proposal to get an object id.
+    score_threshold: minimum image-level cosine for a proposal to get an object id;
+      colour_free_threshold: the same for objects compared without colour (``grey_cad_colour``),
+      whose cosines run higher.
     id_ranking: how a proposal's candidate ids are ordered: "raw" (the paper: by cosine) or
       "frame" (beyond the paper: by cosine minus the object's median cosine over this frame's
       proposals, :func:`~zeropose.discovery.association.frame_baseline`, so an object that
@@ -54,8 +56,9 @@ class PipelineConfig:
       compared with the proposals: "ignore" compares shape, silhouette and texture only (the
       visual backend's ``colour_free``, where it has one: the handcrafted one does), "match"
       compares the grey too (right only when the real part is plain grey). Measured on
-      bop_synth with every model onboarded grey and coloured scenes (30 frames): AR 0.250 with
-      "match"; see benchmarks/README.md for "ignore" and for the sets whose CAD has colour.
+      bop_synth (30 frames, development / held-out set), "match" -> "ignore": every model
+      onboarded grey against coloured scenes 0.250 -> 0.440 / 0.328 -> 0.503; the sets as
+      shipped (two grey objects, grey in the scenes too) 0.612 -> 0.592 / 0.607 -> 0.641.
     verify_flips: beyond the paper, also try the pose turned 180 degrees about each model axis
       (ICP-refined) and keep whichever explains depth (+ ``colour_weight`` x colour) best;
       ``verify_points`` scene points (a seeded subsample) are used by that ICP.
@@ -64,6 +67,7 @@ class PipelineConfig:
     visual_backend: str = "handcrafted"
     proposal_backend: str = "rgbd"
     score_threshold: float = 0.7
+    colour_free_threshold: float = 0.8
     id_ranking: str = "frame"
     nms_iou: float = 0.25
     suppress_parts: float = 0.7

@@ -189,14 +189,14 @@ class Estimator:
         timing["embedding"] = time.perf_counter() - t1
         assoc = associate([emb.image(n) for n in range(len(sets))], [v.image for v in emb.views])
         baseline = frame_baseline(assoc.object_scores) if cfg.id_ranking == "frame" and len(sets) > 1 else None
+        # colour-free cosines run higher (fewer dims tell things apart): their own threshold
+        thresholds = [cfg.colour_free_threshold if f else cfg.score_threshold for f in emb.free]
         cands: list[_Candidate] = []
         for i, p in enumerate(proposals):
             extent = None  # the proposal's 3D extent, made on first need, judged per object
             for n in assoc.ranked_objects(i, baseline):
                 score = float(assoc.object_scores[i, n])
-                if score < cfg.score_threshold:
-                    if baseline is None:
-                        break  # ranked by raw score: the rest are lower still
+                if score < thresholds[n]:
                     continue
                 if cfg.gate_3d:
                     if extent is None:

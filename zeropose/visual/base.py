@@ -68,9 +68,9 @@ def untextured_cad_warning(has_color: bool, visual_backend: str) -> str | None:
         return None
     return ("the model has no colours or texture, so its templates are grey: the weight-free 'handcrafted' visual "
             "backend then compares it with the camera's view on shape alone and tells it from clutter poorly (synthetic "
-            "scenes of coloured parts onboarded grey: AR 0.44-0.50 against 0.61-0.64 with their colours; on real YCB-V "
-            "frames the grey cracker box was not found). Use a model with vertex colours or its texture image, or the "
-            "'dinov2' visual backend with its weights file")
+            "scenes with every part onboarded grey: AR 0.44 / 0.50 against 0.59 / 0.64 with the colours the CAD has; on "
+            "real YCB-V frames the grey cracker box was not found). Use a model with vertex colours or its texture "
+            "image, or the 'dinov2' visual backend with its weights file")
 
 
 def create_visual_backend(name: str, **kwargs) -> VisualBackend:
