@@ -103,6 +103,8 @@ class EstimateOptions(BaseModel):
 
     top_k: int | None = Field(None, ge=1, le=64, description="Candidate viewpoints per instance.")
     score_threshold: float | None = Field(None, ge=-1.0, le=1.0, description="Minimum image-level similarity.")
+    colour_free_threshold: float | None = Field(
+        None, ge=-1.0, le=1.0, description="The same for objects compared without colour (see grey_cad_colour).")
     max_instances: int | None = Field(None, ge=1, le=1000)
     min_depth_fit: float | None = Field(None, ge=0.0, le=1.0, description="Drop poses that fit the depth worse.")
     grey_cad_colour: Literal["ignore", "match"] | None = Field(

@@ -323,7 +323,8 @@ def test_every_documented_estimate_option_is_a_pipeline_option():
     from app.api.schemas import EstimateOptions
     from zeropose.pipeline import PipelineConfig
 
-    valid = {"top_k": 3, "score_threshold": 0.5, "max_instances": 4, "min_depth_fit": 0.6, "grey_cad_colour": "match"}
+    valid = {"top_k": 3, "score_threshold": 0.5, "colour_free_threshold": 0.75, "max_instances": 4, "min_depth_fit": 0.6,
+             "grey_cad_colour": "match"}
     assert set(valid) == set(EstimateOptions.model_fields)  # a new option needs a value here
     overrides = EstimateOptions(**valid).overrides()
     cfg = PipelineConfig().with_overrides(**overrides)
