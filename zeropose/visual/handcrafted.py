@@ -32,6 +32,7 @@ from __future__ import annotations
 
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field, fields
+from typing import Any
 
 import numpy as np
 
@@ -236,14 +237,28 @@ class HandcraftedBackend:
         return cached
 
     def _block_sizes(self, crops: np.ndarray, masks: np.ndarray) -> dict[str, int]:
+        _, pb, ib = self._blocks(crops, masks)
+        return {k: int(v.shape[-1]) for blocks in (pb, ib) for k, v in blocks.items()}  # the names differ
+
+    def _blocks(self, crops: np.ndarray, masks: np.ndarray) -> tuple[Any, dict[str, np.ndarray], dict[str, np.ndarray]]:
+        """(working maps, patch blocks, image blocks) of a chunk of crops (see the module doc)."""
         cfg = self.config
-        maps = compute_maps(crops, masks, factor=cfg.work_factor, max_wb_gain=cfg.max_wb_gain, sat_lo=cfg.sat_lo,
-                            sat_hi=cfg.sat_hi, dark_value=cfg.dark_value, grad_blur=cfg.grad_blur, grad_floor=cfg.grad_floor)
+        maps = compute_maps(
+            crops,
+            masks,
+            factor=cfg.work_factor,
+            max_wb_gain=cfg.max_wb_gain,
+            sat_lo=cfg.sat_lo,
+            sat_hi=cfg.sat_hi,
+            dark_value=cfg.dark_value,
+            grad_blur=cfg.grad_blur,
+            grad_floor=cfg.grad_floor,
+        )
         frame = mask_frame(maps.mask, self._coords, canonical_roll=cfg.canonical_roll)
         cells = cell_histograms(maps, frame, self._cell_index, GRID)
         pb = patch_blocks(cells, frame, self._centres, self._freqs, cfg.grad_eps, cfg.edge_eps)
         ib = image_blocks(cells, maps.mask, self._coords, frame, cfg.texture_eps, cfg.spectrum_eps)
-        return {k: int(v.shape[-1]) for blocks in (pb, ib) for k, v in blocks.items()}  # the names differ
+        return maps, pb, ib
 
     def _check(self, crops: np.ndarray, masks: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         crops = np.asarray(crops)
@@ -261,26 +276,12 @@ class HandcraftedBackend:
 
     def _embed_chunk(self, crops: np.ndarray, masks: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         cfg = self.config
-        maps = compute_maps(
-            crops,
-            masks,
-            factor=cfg.work_factor,
-            max_wb_gain=cfg.max_wb_gain,
-            sat_lo=cfg.sat_lo,
-            sat_hi=cfg.sat_hi,
-            dark_value=cfg.dark_value,
-            grad_blur=cfg.grad_blur,
-            grad_floor=cfg.grad_floor,
-        )
+        maps, pb, ib = self._blocks(crops, masks)
         b = crops.shape[0]
         cell = PATCH_PX // cfg.work_factor
         # exact: the working mask is an area average of the full-resolution one
         cov = maps.mask.reshape(b, GRID, cell, GRID, cell).sum(axis=4).sum(axis=2).reshape(b, -1) / (cell * cell)
         valid = cov >= np.float32(cfg.patch_coverage - 1e-6)
-        frame = mask_frame(maps.mask, self._coords, canonical_roll=cfg.canonical_roll)
-        cells = cell_histograms(maps, frame, self._cell_index, GRID)
-        pb = patch_blocks(cells, frame, self._centres, self._freqs, cfg.grad_eps, cfg.edge_eps)
-        ib = image_blocks(cells, maps.mask, self._coords, frame, cfg.texture_eps, cfg.spectrum_eps)
         patches = _assemble([pb[k] for k in self._patch_order], [cfg.patch_weights[k] for k in self._patch_order])
         image = _assemble([ib[k] for k in self._image_order], [cfg.image_weights[k] for k in self._image_order])
         return image, patches, valid
@@ -305,10 +306,4 @@ def _assemble(blocks: list[np.ndarray], weights: list[float]) -> np.ndarray:
         raise ValueError(f"descriptor has {v.shape[-1]} values, more than C={EMBED_DIM}")
     out = np.zeros(v.shape[:-1] + (EMBED_DIM,), np.float32)
     out[..., : v.shape[-1]] = v
-    n = np.linalg.norm(out, axis=-1, keepdims=True)
-    # an all-zero vector (no mask, no texture) becomes a fixed unit vector, not NaN
-    out = np.where(n > 1e-8, out / np.maximum(n, 1e-12), 0.0).astype(np.float32)
-    empty = n[..., 0] <= 1e-8
-    if np.any(empty):
-        out[empty, EMBED_DIM - 1] = 1.0
-    return out
+    return _renormalise(out)  # an all-zero vector (no mask, no texture) becomes a fixed unit vector, not NaN
