@@ -80,7 +80,8 @@ def _estimate(args) -> int:
 
     frame = Frame.create(read_rgb(args.rgb), read_depth(args.depth), parse_K(args.K), depth_scale=args.depth_scale)
     sets = _load_objects(args.objects, args.units, args.templates, args.visual)
-    cfg = PipelineConfig(visual_backend=args.visual, proposal_backend=args.proposals, top_k=args.top_k)
+    cfg = PipelineConfig(visual_backend=args.visual, proposal_backend=args.proposals, top_k=args.top_k,
+                         grey_cad_colour=args.grey_cad_colour)
     if args.score_threshold is not None:
         cfg = cfg.with_overrides(score_threshold=args.score_threshold)
     from zeropose.discovery import create_proposal_backend
@@ -140,6 +141,8 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--proposals", default="rgbd")
     e.add_argument("--top-k", type=int, default=5)
     e.add_argument("--score-threshold", type=float, default=None)
+    e.add_argument("--grey-cad-colour", default="ignore", choices=["ignore", "match"],
+                   help="objects whose CAD has no colour: compare shape only (ignore) or the grey too (match)")
     e.add_argument("--masks", action="store_true", help="include RLE masks in the JSON")
     e.add_argument("--overlay", default=None, help="write an overlay PNG here")
     e.add_argument("--workers", type=int, default=0, help="worker processes for the pose searches (0: in this process)")

@@ -34,7 +34,8 @@ def test_estimate_prints_instances_and_writes_an_overlay(world, tmp_path, capsys
         save_template_set(ts, objects[-1])
     overlay = tmp_path / "overlay.png"
     argv = ["estimate", "--rgb", str(rgb), "--depth", str(depth), "--K", f"{K[0, 0]},{K[1, 1]},{K[0, 2]},{K[1, 2]}",
-            "--depth-scale", "1.0", "--objects", *objects, "--overlay", str(overlay), "--workers", "1"]
+            "--depth-scale", "1.0", "--objects", *objects, "--overlay", str(overlay), "--workers", "1",
+            "--grey-cad-colour", "match"]  # coloured CAD: the same either way
     assert main(argv) == 0
     result = json.loads(capsys.readouterr().out)
     found = sorted(i["object_id"] for i in result["instances"])
