@@ -14,7 +14,8 @@ class PipelineConfig:
 
     score_threshold: minimum image-level cosine for a proposal to get an object id;
       colour_free_threshold: the same for objects compared without colour (``grey_cad_colour``),
-      whose cosines run higher.
+      whose cosines run higher (chosen on the development grey-CAD set: 0.70 0.440, 0.75 0.440,
+      0.80 0.451, 0.85 0.397).
     id_ranking: how a proposal's candidate ids are ordered: "raw" (the paper: by cosine) or
       "frame" (beyond the paper: by cosine minus the object's median cosine over this frame's
       proposals, :func:`~zeropose.discovery.association.frame_baseline`, so an object that
@@ -56,9 +57,11 @@ class PipelineConfig:
       compared with the proposals: "ignore" compares shape, silhouette and texture only (the
       visual backend's ``colour_free``, where it has one: the handcrafted one does), "match"
       compares the grey too (right only when the real part is plain grey). Measured on
-      bop_synth (30 frames, development / held-out set), "match" -> "ignore": every model
-      onboarded grey against coloured scenes 0.250 -> 0.440 / 0.328 -> 0.503; the sets as
-      shipped (two grey objects, grey in the scenes too) 0.612 -> 0.592 / 0.607 -> 0.641.
+      bop_synth (30 frames, development / held-out set), "match" -> "ignore" (with
+      ``colour_free_threshold`` 0.8): every model onboarded grey against coloured scenes
+      0.250 -> 0.451 / 0.328 -> 0.503; the sets as shipped (two grey objects, grey in the
+      scenes too) 0.612 -> 0.605 / 0.607 -> 0.642. On real YCB-V frames with grey CAD it lets
+      more false leads through (39 instances over five frames vs 25, all false either way).
     verify_flips: beyond the paper, also try the pose turned 180 degrees about each model axis
       (ICP-refined) and keep whichever explains depth (+ ``colour_weight`` x colour) best;
       ``verify_points`` scene points (a seeded subsample) are used by that ICP.

@@ -68,7 +68,7 @@ def untextured_cad_warning(has_color: bool, visual_backend: str) -> str | None:
         return None
     return ("the model has no colours or texture, so its templates are grey: the weight-free 'handcrafted' visual "
             "backend then compares it with the camera's view on shape alone and tells it from clutter poorly (synthetic "
-            "scenes with every part onboarded grey: AR 0.44 / 0.50 against 0.59 / 0.64 with the colours the CAD has; on "
+            "scenes with every part onboarded grey: AR 0.45 / 0.50 against 0.61 / 0.64 with the colours the CAD has; on "
             "real YCB-V frames the grey cracker box was not found). Use a model with vertex colours or its texture "
             "image, or the 'dinov2' visual backend with its weights file")
 
