@@ -79,12 +79,7 @@ def _proposals(proposal_emb, n: int) -> list[np.ndarray]:
             raise ValueError(f"{what} must have shape (M, C) (the same for every object), got {tuple(a.shape)}")
         if not np.all(np.isfinite(a)):
             raise ValueError(f"{what} contains NaN or inf values")
-    normalised: dict[int, np.ndarray] = {}  # the same array given for several objects: normalised once
-    out = []
-    for a in arrays:
-        if id(a) not in normalised:
-            normalised[id(a)] = _l2_normalise(a.astype(np.float32))
-        out.append(normalised[id(a)])
+    out = [_l2_normalise(a.astype(np.float32)) for a in arrays]
     return out if several else out * n
 
 

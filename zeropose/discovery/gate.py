@@ -157,8 +157,4 @@ def fits_in_diameter(
     (nothing to judge). To judge one proposal against several objects, make one
     :class:`ProposalExtent` and call its ``fits``.
     """
-    if not np.isfinite(diameter_mm) or diameter_mm <= 0:
-        raise ValueError(f"diameter_mm must be finite and > 0, got {diameter_mm}")
-    if tolerance < 0:
-        raise ValueError(f"tolerance must be >= 0, got {tolerance}")
     return ProposalExtent(points_cam_mm, quantile, outlier_factor, max_outlier_fraction).fits(diameter_mm, tolerance)

@@ -219,7 +219,8 @@ class HandcraftedBackend:
             # the block sizes follow from the config alone: embed one blank crop to read them
             crops = np.zeros((1, CROP_SIZE, CROP_SIZE, 3), np.uint8)
             masks = np.ones((1, CROP_SIZE, CROP_SIZE), bool)
-            sizes = self._block_sizes(crops, masks)
+            _, pb, ib = self._blocks(crops, masks)
+            sizes = {k: int(v.shape[-1]) for blocks in (pb, ib) for k, v in blocks.items()}  # the names differ
             keep = []
             for order, colour in ((self._image_order, ("colour",)), (self._patch_order, ("colour1", "colour3"))):
                 m = np.zeros(EMBED_DIM, np.float32)
@@ -235,10 +236,6 @@ class HandcraftedBackend:
                 arr.setflags(write=False)
             self._keep_dims = cached  # a benign race: every thread computes the same
         return cached
-
-    def _block_sizes(self, crops: np.ndarray, masks: np.ndarray) -> dict[str, int]:
-        _, pb, ib = self._blocks(crops, masks)
-        return {k: int(v.shape[-1]) for blocks in (pb, ib) for k, v in blocks.items()}  # the names differ
 
     def _blocks(self, crops: np.ndarray, masks: np.ndarray) -> tuple[Any, dict[str, np.ndarray], dict[str, np.ndarray]]:
         """(working maps, patch blocks, image blocks) of a chunk of crops (see the module doc)."""
