@@ -179,12 +179,12 @@ def test_estimator_caches_do_not_keep_template_sets_alive(world):
     copy = template_set_from_bytes(template_set_to_bytes(sets[0]))  # a set only this test holds
     est = Estimator(PipelineConfig(viewpoint_filtering=False))  # fills both caches
     result = est.estimate(Frame.create(scene.rgb, scene.depth, K, 1.0), [copy])
-    assert result.instances and len(est._patch_cache) == 1 and len(est._full_cache) == 1
+    assert result.instances and len(est._patch_cache) == len(est._full_cache) == len(est._width_cache) == 1
     ref = weakref.ref(copy)
     del copy
     gc.collect()
     assert ref() is None  # evicted by its owner (e.g. the service's LRU): gone, with its cache entries
-    assert len(est._patch_cache) == 0 and len(est._full_cache) == 0
+    assert len(est._patch_cache) == 0 and len(est._full_cache) == 0 and len(est._width_cache) == 0
 
 
 @pytest.fixture(scope="module")
@@ -246,3 +246,24 @@ def test_min_depth_fit_drops_the_poses_that_fit_worse(world, estimator):
         (i.object_id, i.bbox) for i in every.instances if i.pose is not None and i.pose.depth_fit >= cut}
     with pytest.raises(ValueError, match="min_depth_fit"):
         PipelineConfig(min_depth_fit=1.5)
+
+
+def test_width_gate_keeps_a_wide_patch_from_a_slim_object(world):
+    """A flat 100 x 100 mm patch fits the diameter of A and B (~108 mm, +25 %) but is wider
+    than either seen from any side (~73 mm, +25 %): with the width gate it gets no id."""
+    sets, _, _, K = world
+    H, W = 480, 640
+    depth = np.full((H, W), 600.0, np.float32)
+    rgb = np.random.default_rng(0).integers(0, 255, size=(H, W, 3), dtype=np.uint8)
+    side = int(round(100.0 * K[0, 0] / 600.0))
+    mask = np.zeros((H, W), bool)
+    mask[240 - side // 2 : 240 - side // 2 + side, 320 - side // 2 : 320 - side // 2 + side] = True
+    frame = Frame.create(rgb, depth, K, 1.0)
+    let_through = dict(score_threshold=-1.0, colour_free_threshold=-1.0, id_ranking="raw", min_visibility=0.0)
+    found = {}
+    for gate in (False, True):
+        cfg = PipelineConfig(gate_width=gate, **let_through)
+        est = Estimator(cfg, proposals=_Proposals([mask]))
+        cands, _, _ = est._discover(frame, sets, cfg, {})
+        found[gate] = [sets[c.object_pos].object_id for c in cands]
+    assert found[False] != [] and found[True] == []

@@ -4,6 +4,13 @@ The observed points of an object are a subset of its surface, so (up to noise an
 pixels) their largest pairwise distance is at most the model's diameter. A proposal much
 *larger* than the object (two objects merged, a piece of table) fails; a much *smaller* one
 passes, since it can be an occluded instance.
+
+The same holds across the line of sight: seen along a direction v, the points project
+(orthographically, onto the plane normal to v) inside the object's projection, so the
+*width* of their projection (the smallest distance between two parallel lines enclosing it)
+is at most the object's width seen along v, hence at most the object's largest width over
+all view directions (:func:`max_silhouette_width`). A wide proposal cannot be a slim object
+even where the diameter allows it (a box face is not a bottle).
 """
 
 from __future__ import annotations
@@ -109,11 +116,28 @@ class ProposalExtent:
         self._judged = int(np.all(np.isfinite(pts), axis=1).sum()) >= 3
         self._core = trim_outliers(pts, quantile, outlier_factor, max_outlier_fraction) if self._judged else pts[:0]
         self._extent: float | None = None
+        self._width: float | None = None
         self._side = self._diagonal = 0.0
         self._box_ok = 2 <= len(self._core) <= _MAX_POINTS
         if self._box_ok:
             span = self._core.max(axis=0) - self._core.min(axis=0)
             self._side, self._diagonal = float(span.max()), float(np.sqrt((span * span).sum()))
+
+    @property
+    def width_mm(self) -> float:
+        """:func:`silhouette_width_mm` of the robust core (0 when there is nothing to judge)."""
+        if self._width is None:
+            self._width = silhouette_width_mm(self._core) if self._judged else 0.0
+        return self._width
+
+    def fits_width(self, width_mm: float, tolerance: float = 0.2) -> bool:
+        """Whether the core's silhouette width is at most ``width_mm * (1 + tolerance)`` (an
+        object's :func:`max_silhouette_width`); True when there is nothing to judge."""
+        if not np.isfinite(width_mm) or width_mm < 0:
+            raise ValueError(f"width_mm must be finite and >= 0, got {width_mm}")
+        if tolerance < 0:
+            raise ValueError(f"tolerance must be >= 0, got {tolerance}")
+        return not self._judged or self.width_mm <= width_mm * (1.0 + tolerance)
 
     @property
     def extent_mm(self) -> float:
@@ -158,3 +182,69 @@ def fits_in_diameter(
     :class:`ProposalExtent` and call its ``fits``.
     """
     return ProposalExtent(points_cam_mm, quantile, outlier_factor, max_outlier_fraction).fits(diameter_mm, tolerance)
+
+
+def min_width_2d(points_2d: np.ndarray) -> float:
+    """Width of points (N, 2) float: the smallest distance between two parallel lines that
+    enclose them (0 for fewer than 3 points or collinear ones). Exact (hull edges)."""
+    p = check_shape("points_2d", points_2d, (None, 2)).astype(np.float64)
+    if len(p) < 3:
+        return 0.0
+    from scipy.spatial import ConvexHull
+
+    try:
+        hull = p[ConvexHull(p).vertices]
+    except Exception:  # collinear or coincident points: no area, width 0
+        return 0.0
+    edges = np.roll(hull, -1, axis=0) - hull
+    normals = np.stack([-edges[:, 1], edges[:, 0]], axis=1)
+    length = np.linalg.norm(normals, axis=1)
+    keep = length > 0
+    normals = normals[keep] / length[keep, None]
+    # the minimum-width strip has one side on a hull edge: per edge, the farthest vertex
+    dist = np.abs(np.einsum("evk,ek->ev", hull[None, :, :] - hull[keep][:, None, :], normals))
+    return float(dist.max(axis=1).min())
+
+
+def _plane_basis(direction: np.ndarray) -> np.ndarray:
+    """(3, 2) orthonormal basis of the plane normal to ``direction`` (3,)."""
+    v = direction / np.linalg.norm(direction)
+    a = np.array([1.0, 0.0, 0.0]) if abs(v[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(v, a)
+    e1 /= np.linalg.norm(e1)
+    return np.stack([e1, np.cross(v, e1)], axis=1)
+
+
+def silhouette_width_mm(points_cam_mm: np.ndarray) -> float:
+    """Width (mm) of points (N, 3) float (camera frame, mm) seen along the ray to their centroid."""
+    pts = check_shape("points_cam_mm", points_cam_mm, (None, 3)).astype(np.float64)
+    if len(pts) < 3:
+        return 0.0
+    c = pts.mean(axis=0)
+    if not np.linalg.norm(c) > 0:
+        return 0.0
+    return min_width_2d(pts @ _plane_basis(c))
+
+
+def max_silhouette_width(model_points: np.ndarray, num_views: int = 300) -> float:
+    """The object's largest width (mm) over ``num_views`` view directions (a Fibonacci
+    half-sphere: v and -v see the same width) of its surface samples (N, 3) float mm.
+
+    A sampled maximum: at most the true one, by a little for smooth shapes (use a tolerance)."""
+    pts = check_shape("model_points", model_points, (None, 3)).astype(np.float64)
+    if num_views < 1:
+        raise ValueError(f"num_views must be >= 1, got {num_views}")
+    if len(pts) < 3:
+        return 0.0
+    from scipy.spatial import ConvexHull
+
+    try:  # the projection of the hull's vertices has the hull of the projection
+        pts = pts[ConvexHull(pts).vertices]
+    except Exception:
+        pass
+    i = np.arange(num_views) + 0.5
+    z = i / num_views
+    r = np.sqrt(1.0 - z * z)
+    phi = np.pi * (1.0 + np.sqrt(5.0)) * i
+    dirs = np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1)
+    return max(min_width_2d(pts @ _plane_basis(v)) for v in dirs)

@@ -31,7 +31,11 @@ class PipelineConfig:
     pose_nms_frac: two instances of one object whose posed centres are closer than this x
       diameter are one object; the one with the better score x depth fit stays (0 = off). top_k: candidate viewpoints per instance.
     gate_3d / gate_tolerance: reject an id whose diameter (x (1 + tolerance)) cannot hold the
-      proposal's lifted points. viewpoint_filtering: register against the top-k templates'
+      proposal's lifted points. gate_width (with gate_3d): also reject it when the points, seen
+      along their line of sight, are wider than the object seen from any side (x (1 +
+      tolerance); :func:`~zeropose.discovery.gate.max_silhouette_width`). Measured on bop_synth
+      (30 frames, development / held-out set): AR 0.605 -> 0.612 / 0.642 -> 0.642, every model
+      grey 0.451 -> 0.477 / 0.503 -> 0.510; no row went down. viewpoint_filtering: register against the top-k templates'
       partial clouds (True, the paper) or the whole model cloud (ablation).
     good_chamfer_voxels / max_candidates: beyond the paper, when the best of the top-k
       candidates leaves a Chamfer distance above this many fine voxels, the next templates in
@@ -83,6 +87,7 @@ class PipelineConfig:
     max_proposals: int = 400
     gate_3d: bool = True
     gate_tolerance: float = 0.25
+    gate_width: bool = True
     viewpoint_filtering: bool = True
     orientation_prior: bool = True
     good_chamfer_voxels: float = 1.0

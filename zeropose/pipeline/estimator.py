@@ -14,7 +14,7 @@ import numpy as np
 from zeropose.discovery.association import associate, frame_baseline
 from zeropose.discovery.base import Proposal
 from zeropose.discovery.containment import suppress_contained
-from zeropose.discovery.gate import ProposalExtent
+from zeropose.discovery.gate import ProposalExtent, max_silhouette_width
 from zeropose.discovery.nms import mask_nms
 from zeropose.geometry.camera import backproject
 from zeropose.orientation.patch_matching import PatchIndex, indexed_patch_scores, top_k
@@ -130,6 +130,7 @@ class Estimator:
         # keyed by the template set itself, weakly (TemplateSet compares by identity)
         self._full_cache: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
         self._patch_cache: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+        self._width_cache: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
         self._lock = threading.Lock()
 
     def close(self) -> None:
@@ -203,6 +204,8 @@ class Estimator:
                         extent = ProposalExtent(_lifted(frame, p.mask, 2000, cfg.seed))
                     if not extent.fits(sets[n].diameter, cfg.gate_tolerance):
                         continue
+                    if cfg.gate_width and not extent.fits_width(self._max_width(sets[n]), cfg.gate_tolerance):
+                        continue
                 cands.append(_Candidate(p.mask, int(n), score, int(assoc.object_template_index[i, n]), i))
                 break
         if cands and cfg.nms_stage == "discovery":
@@ -247,6 +250,16 @@ class Estimator:
         free = [cfg.grey_cad_colour == "ignore" and not ts.has_colors and hasattr(self.visual_backend, "colour_free")
                 for ts in sets]
         return _Comparable(emb, tuple(free), tuple(self._view(ts, f) for ts, f in zip(sets, free)), self.visual_backend)
+
+    def _max_width(self, ts: Any) -> float:
+        """The object's :func:`~zeropose.discovery.gate.max_silhouette_width` (mm), once per set."""
+        with self._lock:
+            hit = self._width_cache.get(ts)
+        if hit is None:
+            hit = max_silhouette_width(ts.model_points)
+            with self._lock:
+                self._width_cache[ts] = hit
+        return hit
 
     def _full_model_embedding(self, ts: Any, cfg: PipelineConfig):
         with self._lock:
