@@ -35,6 +35,21 @@ def peak_rss_mb() -> float:
     return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
+def cpu_seconds(pids=()) -> float:
+    """CPU time (user + system, s) of this process plus the processes ``pids`` (Linux: read
+    from /proc; a process that has gone counts 0). Steadier than wall time on a shared VM."""
+    total = time.process_time()
+    tick = os.sysconf("SC_CLK_TCK")
+    for pid in pids:
+        try:
+            with open(f"/proc/{pid}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        total += (int(fields[11]) + int(fields[12])) / tick  # utime, stime (fields 14, 15)
+    return total
+
+
 @contextmanager
 def timer(out: dict, key: str):
     t0 = time.perf_counter()

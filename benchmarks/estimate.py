@@ -5,7 +5,8 @@ next to the baseline "global registration of the full CAD model cloud against th
 Frame: the real YCB-V frame 000001 (640x480, depth 0.1 mm). Objects: the shared real meshes,
 topped up with procedural parts to reach 8. Accuracy of both methods: benchmarks/bop_synth.py.
 Each object count is timed in-process and, with ``--workers N`` (default 2, 0 = skip), with the
-per-candidate pose searches in N worker processes (same instances, same bits).
+per-candidate pose searches in N worker processes (same instances, same bits). ``cpu`` columns:
+CPU seconds per frame of this process (and of the workers), next to the wall-clock ones.
 Usage: python benchmarks/estimate.py [--repeats 3] [--workers 2] [--grey-cad-colour ignore|match]
 """
 
@@ -16,7 +17,7 @@ import time
 
 import numpy as np
 
-from _common import REAL, SHARED_MESHES, YCBV_K, peak_rss_mb, table
+from _common import REAL, SHARED_MESHES, YCBV_K, cpu_seconds, peak_rss_mb, table
 
 
 def _objects(renderer, n_max: int = 8):
@@ -63,22 +64,24 @@ def main() -> None:
     print(f"onboarded {len(sets)} objects in {time.perf_counter() - t0:.1f} s (not part of the per-frame figures)")
     cfg = PipelineConfig(grey_cad_colour=args.grey_cad_colour)
     est = Estimator(cfg)
-    est.estimate(frame, sets[:1])  # warm: imports, caches
+    est.estimate(frame, sets)  # warm: imports, per-object caches (template views, widths)
     pool = WorkerPool(args.workers) if args.workers > 0 else None
     par = None
     if pool is not None:
         pool.start()
         par = Estimator(cfg, visual=est.visual_backend, proposals=est.proposal_backend, workers=pool)
-        par.estimate(frame, sets[:1])
+        par.estimate(frame, sets)
     scene = backproject(frame.depth_mm, frame.K)
     rows = []
 
-    def timed(estimator, sub):
-        stages = {k: [] for k in ("discovery", "orientation", "registration", "total")}
+    def timed(estimator, sub, pids=()):
+        stages = {k: [] for k in ("discovery", "orientation", "registration", "total", "cpu")}
         r = None
         for _ in range(args.repeats):
+            c0 = cpu_seconds(pids)
             r = estimator.estimate(frame, sub)
-            for k in stages:
+            stages["cpu"].append(cpu_seconds(pids) - c0)
+            for k in ("discovery", "orientation", "registration", "total"):
                 stages[k].append(getattr(r.timings, k))
         return {k: float(np.median(v)) for k, v in stages.items()}, r
 
@@ -96,23 +99,26 @@ def main() -> None:
             base.append(time.perf_counter() - tb)
         b = float(np.median(base))
         row = dict(objects=n, instances=len(r.instances), discovery=med["discovery"], orientation=med["orientation"],
-                   registration=med["registration"], total=med["total"], baseline_total=b, speedup_vs_baseline=b / med["total"])
+                   registration=med["registration"], total=med["total"], cpu=med["cpu"], baseline_total=b,
+                   speedup_vs_baseline=b / med["total"])
         if par is not None:
-            pmed, pr = timed(par, sub)
+            pmed, pr = timed(par, sub, pool.pids())
             same = len(pr.instances) == len(r.instances) and all(
                 a.object_id == b_.object_id and a.score == b_.score and np.array_equal(a.mask, b_.mask)
                 and (a.pose is None) == (b_.pose is None)
                 and (a.pose is None or np.array_equal(a.pose.cam_from_model, b_.pose.cam_from_model))
                 for a, b_ in zip(r.instances, pr.instances))
             row.update({f"registration_w{args.workers}": pmed["registration"], f"total_w{args.workers}": pmed["total"],
-                        "x_in_process": med["total"] / pmed["total"], "same_poses": same})
+                        f"cpu_w{args.workers}": pmed["cpu"], "x_in_process": med["total"] / pmed["total"], "same_poses": same})
         rows.append(row)
     if pool is not None:
         pool.close()
-    cols = ["objects", "instances", "discovery", "orientation", "registration", "total", "baseline_total", "speedup_vs_baseline"]
+    cols = ["objects", "instances", "discovery", "orientation", "registration", "total", "cpu", "baseline_total",
+            "speedup_vs_baseline"]
     if par is not None:
-        cols += [f"registration_w{args.workers}", f"total_w{args.workers}", "x_in_process", "same_poses"]
-    print("seconds per 640x480 frame (median of repeats); baseline = global registration per prompted object"
+        cols += [f"registration_w{args.workers}", f"total_w{args.workers}", f"cpu_w{args.workers}", "x_in_process", "same_poses"]
+    print("seconds per 640x480 frame (median of repeats); cpu = CPU seconds of the frame (workers included);"
+          " baseline = global registration per prompted object"
           + (f"; _w{args.workers}: pose searches in {args.workers} worker processes" if par is not None else ""))
     print(table(rows, cols))
     print(f"peak RSS: {peak_rss_mb():.0f} MB; target: <= 1.5 s per frame for 3 objects")

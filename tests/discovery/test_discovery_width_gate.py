@@ -77,3 +77,23 @@ def test_proposal_extent_rejects_a_wide_patch_for_a_slim_object_only():
     assert ProposalExtent(np.zeros((2, 3))).fits_width(1.0)  # nothing to judge
     with pytest.raises(ValueError, match="width_mm"):
         ext.fits_width(float("nan"))
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_fits_width_answers_as_the_exact_width(seed):
+    """The bounding-box shortcut never changes an answer: for limits all around the width,
+    ``fits_width`` equals ``silhouette_width_mm(core) <= limit``, fresh or judging many."""
+    from zeropose.discovery.gate import trim_outliers
+
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(3, 3000))
+    pts = rng.normal(size=(n, 3)) * rng.uniform(5, 80, 3) + np.array([0.0, 0.0, 800.0])
+    pts = pts @ random_rotation(rng).T * [1.0, 1.0, 0.2] + [0.0, 0.0, 700.0]
+    exact = silhouette_width_mm(trim_outliers(pts))
+    pe = ProposalExtent(pts)
+    limits = np.concatenate([np.linspace(0.2 * exact, 3.0 * exact, 29), [exact, np.nextafter(exact, 0.0)]])
+    for limit in limits:
+        assert ProposalExtent(pts).fits_width(limit, 0.0) == (exact <= limit), (limit, exact)
+    for limit in rng.permutation(limits):
+        assert pe.fits_width(limit, 0.0) == (exact <= limit), (limit, exact)
+    assert pe.width_mm == exact

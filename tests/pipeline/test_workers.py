@@ -37,6 +37,16 @@ def test_map_keeps_order_and_runs_in_other_processes(pool):
     assert os.getpid() not in set(pool.map(_pid, range(4)))
 
 
+def test_pids_name_the_processes_that_run_the_tasks():
+    p = WorkerPool(2)
+    assert p.pids() == ()  # not started
+    p.start()
+    pids = p.pids()
+    assert 1 <= len(pids) <= 2 and set(p.map(_pid, range(8))) <= set(pids)
+    p.close()
+    assert p.pids() == ()
+
+
 def test_a_dying_worker_does_not_fail_the_call_and_the_pool_recovers(caplog):
     with WorkerPool(1) as p:
         p.start()

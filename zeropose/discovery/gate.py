@@ -117,27 +117,43 @@ class ProposalExtent:
         self._core = trim_outliers(pts, quantile, outlier_factor, max_outlier_fraction) if self._judged else pts[:0]
         self._extent: float | None = None
         self._width: float | None = None
+        self._flat: np.ndarray | None = None
         self._side = self._diagonal = 0.0
         self._box_ok = 2 <= len(self._core) <= _MAX_POINTS
         if self._box_ok:
             span = self._core.max(axis=0) - self._core.min(axis=0)
             self._side, self._diagonal = float(span.max()), float(np.sqrt((span * span).sum()))
 
+    def _silhouette(self) -> np.ndarray:
+        """The core seen along its line of sight, (K, 2) float64 mm (made once)."""
+        if self._flat is None:
+            self._flat = _silhouette_points(self._core)
+        return self._flat
+
     @property
     def width_mm(self) -> float:
         """:func:`silhouette_width_mm` of the robust core (0 when there is nothing to judge)."""
         if self._width is None:
-            self._width = silhouette_width_mm(self._core) if self._judged else 0.0
+            self._width = min_width_2d(self._silhouette()) if self._judged else 0.0
         return self._width
 
     def fits_width(self, width_mm: float, tolerance: float = 0.2) -> bool:
         """Whether the core's silhouette width is at most ``width_mm * (1 + tolerance)`` (an
-        object's :func:`max_silhouette_width`); True when there is nothing to judge."""
+        object's :func:`max_silhouette_width`); True when there is nothing to judge. A
+        silhouette whose bounding box has a short enough side passes without its hull (the
+        width is at most that side: the same answers)."""
         if not np.isfinite(width_mm) or width_mm < 0:
             raise ValueError(f"width_mm must be finite and >= 0, got {width_mm}")
         if tolerance < 0:
             raise ValueError(f"tolerance must be >= 0, got {tolerance}")
-        return not self._judged or self.width_mm <= width_mm * (1.0 + tolerance)
+        if not self._judged:
+            return True
+        limit = width_mm * (1.0 + tolerance)
+        if self._width is None:
+            flat = self._silhouette()
+            if len(flat) and float((flat.max(axis=0) - flat.min(axis=0)).min()) <= limit * (1.0 - 1e-9):
+                return True
+        return self.width_mm <= limit
 
     @property
     def extent_mm(self) -> float:
@@ -215,15 +231,21 @@ def _plane_basis(direction: np.ndarray) -> np.ndarray:
     return np.stack([e1, np.cross(v, e1)], axis=1)
 
 
+def _silhouette_points(pts: np.ndarray) -> np.ndarray:
+    """Points (N, 3) float64 projected on the plane normal to the ray to their centroid: (N, 2)
+    ((0, 2) for fewer than 3 points or a centroid at the origin)."""
+    if len(pts) < 3:
+        return np.zeros((0, 2))
+    c = pts.mean(axis=0)
+    if not np.linalg.norm(c) > 0:
+        return np.zeros((0, 2))
+    return pts @ _plane_basis(c)
+
+
 def silhouette_width_mm(points_cam_mm: np.ndarray) -> float:
     """Width (mm) of points (N, 3) float (camera frame, mm) seen along the ray to their centroid."""
     pts = check_shape("points_cam_mm", points_cam_mm, (None, 3)).astype(np.float64)
-    if len(pts) < 3:
-        return 0.0
-    c = pts.mean(axis=0)
-    if not np.linalg.norm(c) > 0:
-        return 0.0
-    return min_width_2d(pts @ _plane_basis(c))
+    return min_width_2d(_silhouette_points(pts))
 
 
 def max_silhouette_width(model_points: np.ndarray, num_views: int = 300) -> float:

@@ -78,6 +78,13 @@ class WorkerPool:
         ex = self._get()
         list(ex.map(_warm, range(self.processes)))
 
+    def pids(self) -> tuple[int, ...]:
+        """Process ids of the running workers (empty before the first use or after close)."""
+        with self._lock:
+            ex = self._executor
+        procs = getattr(ex, "_processes", None) or {}
+        return tuple(sorted(int(pid) for pid in procs))
+
     def imap(self, fn: Callable[[Any], Any], items: Sequence[Any]) -> Iterator[Any]:
         """``fn(x)`` for each item, in order, each as soon as it is done (all are submitted at
         once, so the caller can work on the first results while the workers go on)."""
