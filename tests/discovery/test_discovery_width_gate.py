@@ -97,3 +97,19 @@ def test_fits_width_answers_as_the_exact_width(seed):
     for limit in rng.permutation(limits):
         assert pe.fits_width(limit, 0.0) == (exact <= limit), (limit, exact)
     assert pe.width_mm == exact
+
+
+def test_a_slim_part_a_pixel_too_wide_each_side_passes_with_the_pixel_margin():
+    """A 4 mm rod at 1 m (f = 1000 px: 1 mm per px) whose mask took one extra pixel column on
+    each side: 6 mm wide, over the relative tolerance (4 x 1.25), within 2 px of margin."""
+    rod = trimesh.sample.sample_surface(trimesh.creation.cylinder(radius=2.0, height=150.0), 3000, seed=0)[0]
+    w = max_silhouette_width(rod)
+    assert w == pytest.approx(4.0, rel=0.02)
+    u, v = np.meshgrid(np.arange(-3, 4), np.arange(-75, 76))  # pixel offsets from the principal point
+    pts = np.stack([u.ravel(), v.ravel(), np.full(u.size, 1000.0)], axis=1).astype(np.float64)  # x = u z / f
+    ext = ProposalExtent(pts)
+    assert ext.depth_mm == pytest.approx(1000.0)
+    assert not ext.fits_width(w, 0.25)
+    assert ext.fits_width(w, 0.25, margin_mm=2.0 * ext.depth_mm / 1000.0)
+    with pytest.raises(ValueError, match="margin_mm"):
+        ext.fits_width(w, 0.25, margin_mm=-1.0)

@@ -137,23 +137,32 @@ class ProposalExtent:
             self._width = min_width_2d(self._silhouette()) if self._judged else 0.0
         return self._width
 
-    def fits_width(self, width_mm: float, tolerance: float = 0.2) -> bool:
-        """Whether the core's silhouette width is at most ``width_mm * (1 + tolerance)`` (an
-        object's :func:`max_silhouette_width`); True when there is nothing to judge. A
-        silhouette whose bounding box has a short enough side passes without its hull (the
-        width is at most that side: the same answers)."""
+    def fits_width(self, width_mm: float, tolerance: float = 0.2, margin_mm: float = 0.0) -> bool:
+        """Whether the core's silhouette width is at most ``width_mm * (1 + tolerance) +
+        margin_mm`` (``width_mm``: an object's :func:`max_silhouette_width`; ``margin_mm``: an
+        absolute allowance, e.g. for the mask's pixel quantisation, which a slim object's
+        relative tolerance does not cover); True when there is nothing to judge. A silhouette
+        whose bounding box has a short enough side passes without its hull (the width is at
+        most that side: the same answers)."""
         if not np.isfinite(width_mm) or width_mm < 0:
             raise ValueError(f"width_mm must be finite and >= 0, got {width_mm}")
         if tolerance < 0:
             raise ValueError(f"tolerance must be >= 0, got {tolerance}")
+        if not np.isfinite(margin_mm) or margin_mm < 0:
+            raise ValueError(f"margin_mm must be finite and >= 0, got {margin_mm}")
         if not self._judged:
             return True
-        limit = width_mm * (1.0 + tolerance)
+        limit = width_mm * (1.0 + tolerance) + margin_mm
         if self._width is None:
             flat = self._silhouette()
             if len(flat) and float((flat.max(axis=0) - flat.min(axis=0)).min()) <= limit * (1.0 - 1e-9):
                 return True
         return self.width_mm <= limit
+
+    @property
+    def depth_mm(self) -> float:
+        """Median distance along z (mm) of the robust core (0 when there is nothing to judge)."""
+        return float(np.median(self._core[:, 2])) if self._judged and len(self._core) else 0.0
 
     @property
     def extent_mm(self) -> float:

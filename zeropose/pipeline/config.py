@@ -33,7 +33,8 @@ class PipelineConfig:
     gate_3d / gate_tolerance: reject an id whose diameter (x (1 + tolerance)) cannot hold the
       proposal's lifted points. gate_width (with gate_3d): also reject it when the points, seen
       along their line of sight, are wider than the object seen from any side (x (1 +
-      tolerance); :func:`~zeropose.discovery.gate.max_silhouette_width`). Measured on bop_synth
+      tolerance), + 2 px at the proposal's depth for the mask's quantisation, which matters for
+      slim parts; :func:`~zeropose.discovery.gate.max_silhouette_width`). Measured on bop_synth
       (30 frames, development / held-out set): AR 0.605 -> 0.612 / 0.642 -> 0.642, every model
       grey 0.451 -> 0.477 / 0.503 -> 0.510; no row went down. viewpoint_filtering: register against the top-k templates'
       partial clouds (True, the paper) or the whole model cloud (ablation).

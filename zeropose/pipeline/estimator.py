@@ -34,6 +34,7 @@ from zeropose.render.crop import mask_bounds
 from zeropose.visual.base import VisualEmbeddings
 
 _MIN_EMBED_BATCH = 8  # fewer crops than this per worker task are not worth sending
+_WIDTH_MARGIN_PX = 2.0  # the width gate's allowance for mask quantisation, in pixels at the proposal's depth
 
 
 class BackendMismatchError(ValueError):
@@ -193,6 +194,7 @@ class Estimator:
         # colour-free cosines run higher (fewer dims tell things apart): their own threshold
         thresholds = [cfg.colour_free_threshold if f else cfg.score_threshold for f in emb.free]
         cands: list[_Candidate] = []
+        fx = float(frame.intrinsics.fx)
         for i, p in enumerate(proposals):
             extent = None  # the proposal's 3D extent, made on first need, judged per object
             for n in assoc.ranked_objects(i, baseline):
@@ -204,7 +206,8 @@ class Estimator:
                         extent = ProposalExtent(_lifted(frame, p.mask, 2000, cfg.seed))
                     if not extent.fits(sets[n].diameter, cfg.gate_tolerance):
                         continue
-                    if cfg.gate_width and not extent.fits_width(self._max_width(sets[n]), cfg.gate_tolerance):
+                    if cfg.gate_width and not extent.fits_width(
+                            self._max_width(sets[n]), cfg.gate_tolerance, _WIDTH_MARGIN_PX * extent.depth_mm / fx):
                         continue
                 cands.append(_Candidate(p.mask, int(n), score, int(assoc.object_template_index[i, n]), i))
                 break
