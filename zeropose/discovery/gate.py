@@ -94,7 +94,8 @@ def robust_extent_mm(
 
 
 class ProposalExtent:
-    """One proposal's lifted points (N, 3) float mm, judged against one or more diameters.
+    """One proposal's lifted points (N, 3) float mm, judged against one or more diameters
+    (``fits``) and widest views (``fits_width``).
 
     The robust core (see ``trim_outliers``) is made once. Most judgements are then settled by
     its bounding box alone: the largest pairwise distance is at least the box's longest side

@@ -36,8 +36,10 @@ class PipelineConfig:
       tolerance), + 2 px at the proposal's depth for the mask's quantisation, which matters for
       slim parts; :func:`~zeropose.discovery.gate.max_silhouette_width`). Measured on bop_synth
       (30 frames, development / held-out set): AR 0.605 -> 0.612 / 0.642 -> 0.642, every model
-      grey 0.451 -> 0.477 / 0.503 -> 0.510; no row went down. viewpoint_filtering: register against the top-k templates'
-      partial clouds (True, the paper) or the whole model cloud (ablation).
+      grey 0.451 -> 0.477 / 0.503 -> 0.510; no row went down (a width tolerance of 0.1 instead
+      of ``gate_tolerance``: 0.609 / grey 0.479 on the development set, not taken).
+      viewpoint_filtering: register against the top-k templates' partial clouds (True, the
+      paper) or the whole model cloud (ablation).
     good_chamfer_voxels / max_candidates: beyond the paper, when the best of the top-k
       candidates leaves a Chamfer distance above this many fine voxels, the next templates in
       patch-score order are tried, k at a time, up to ``max_candidates`` (top_k = no expansion).
