@@ -833,7 +833,8 @@ components:
           description: 'JSON (a form field or a file part): {"K": [[fx,0,cx],[0,fy,cy],[0,0,1]] or 9 values, "depth_scale":
             0.1, "object_ids": ["obj_..."] (default: all ready), "options": {"top_k": 5, "score_threshold": 0.5, "max_instances":
             10}}. All options: top_k, score_threshold, colour_free_threshold, max_instances, min_depth_fit, grey_cad_colour
-            ("ignore": compare objects whose CAD has no colour on shape alone, the default; "match": compare the grey too).'
+            ("ignore": compare objects whose CAD has no colour on shape alone, the default; "match": compare the grey too),
+            id_alternatives (runner-up ids per proposal registered too, the best fit wins: default 1; 0 is faster).'
       type: object
       required:
       - rgb

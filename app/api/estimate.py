@@ -19,7 +19,8 @@ PARAMS_DOC = (
     '"object_ids": ["obj_..."] (default: all ready), "options": {"top_k": 5, "score_threshold": 0.5, '
     '"max_instances": 10}}. All options: top_k, score_threshold, colour_free_threshold, max_instances, min_depth_fit, '
     'grey_cad_colour ("ignore": compare objects whose CAD has no colour on shape alone, the default; "match": '
-    'compare the grey too).'
+    'compare the grey too), id_alternatives (runner-up ids per proposal registered too, the best fit wins: '
+    'default 1; 0 is faster).'
 )
 
 

@@ -110,6 +110,9 @@ class EstimateOptions(BaseModel):
     grey_cad_colour: Literal["ignore", "match"] | None = Field(
         None, description="Objects whose CAD has no colour: compare shape only ('ignore', the default) or the grey "
                           "too ('match': for parts that really are plain grey).")
+    id_alternatives: int | None = Field(
+        None, ge=0, le=3, description="Runner-up ids per proposal that are registered too, the best fit wins "
+                                      "(default 1; 0 = faster, the top id only).")
 
     def overrides(self) -> dict[str, Any]:
         return {k: v for k, v in self.model_dump().items() if v is not None}

@@ -324,7 +324,7 @@ def test_every_documented_estimate_option_is_a_pipeline_option():
     from zeropose.pipeline import PipelineConfig
 
     valid = {"top_k": 3, "score_threshold": 0.5, "colour_free_threshold": 0.75, "max_instances": 4, "min_depth_fit": 0.6,
-             "grey_cad_colour": "match"}
+             "grey_cad_colour": "match", "id_alternatives": 0}
     assert set(valid) == set(EstimateOptions.model_fields)  # a new option needs a value here
     overrides = EstimateOptions(**valid).overrides()
     cfg = PipelineConfig().with_overrides(**overrides)

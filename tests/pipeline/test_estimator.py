@@ -267,3 +267,36 @@ def test_width_gate_keeps_a_wide_patch_from_a_slim_object(world):
         cands, _, _ = est._discover(frame, sets, cfg, {})
         found[gate] = [sets[c.object_pos].object_id for c in cands]
     assert found[False] != [] and found[True] == []
+
+
+def test_a_close_runner_up_id_is_registered_and_the_id_that_fits_is_kept(world):
+    """Every crop's image vector is the *other* object's first template's (its patches are its
+    own), so association alone gives instance A the other id; with a runner-up id kept
+    (``id_alternatives``), both are registered and the one whose pose fits wins: A, at its
+    true pose."""
+    from zeropose.visual import create_visual_backend
+    from zeropose.visual.base import VisualEmbeddings
+
+    sets, scene, truth, K = world
+    oid, T = truth[0]
+    whole = scene.instance == 1  # that instance
+    other = next(ts for ts in sets if ts.object_id != oid)
+    visual = create_visual_backend("handcrafted")
+
+    class LooksLikeTheOther:
+        name, version, crop_size = visual.name, visual.version, visual.crop_size
+
+        def embed(self, crops, masks):
+            own = visual.embed(crops, masks)
+            return VisualEmbeddings(np.repeat(other.image_emb[:1], len(crops), 0), own.patches, own.patch_valid)
+
+    frame = Frame.create(scene.rgb, scene.depth, K, 1.0)
+    found = {}
+    for alternatives in (0, 1):
+        cfg = PipelineConfig(id_alternatives=alternatives, id_margin=1.0, score_threshold=-1.0)
+        est = Estimator(cfg, visual=LooksLikeTheOther(), proposals=_Proposals([whole]))
+        found[alternatives] = est.estimate(frame, sets).instances
+    assert all(i.object_id != oid for i in found[0])
+    assert [i.object_id for i in found[1]] == [oid]
+    pose = found[1][0].pose
+    assert np.linalg.norm(pose.t - T[:3, 3]) < 5.0 and rotation_angle_deg(pose.R, T[:3, :3]) < 5.0

@@ -22,6 +22,15 @@ class PipelineConfig:
       resembles everything does not claim the others' instances; the threshold still applies
       to the raw cosine). Measured on bop_synth (30 frames, 4 objects): AR 0.538 -> 0.612 on the
       development set, 0.499 -> 0.609 on the held-out seed-7 set.
+    id_alternatives / id_margin: beyond the paper, a proposal also keeps up to this many
+      runner-up ids (passing the threshold and the gates) whose ranked score is within
+      ``id_margin`` of its best; each goes through orientation and registration, and the one
+      with the best final score (which includes the registered fit) is the proposal's id (0 =
+      the paper's argmax only). Mask NMS treats a proposal's ids as one. Measured on bop_synth
+      (30 frames, development / held-out set), 0 -> 1 at a margin of 0.05 (not tuned): AR 0.612
+      -> 0.631 / 0.642 -> 0.655, every model grey 0.477 -> 0.549 / 0.510 -> 0.551 (of the
+      development set's grey-CAD misses, 17 were cracker-box instances given to the larger,
+      box-like grey basket, which no size test can refuse).
     nms_iou: mask NMS threshold (the paper: 0.25). suppress_parts: beyond the paper, a proposal
       lying more than this fraction inside a better-scored one is dropped as a part (1 = off).
     nms_stage: "discovery" (the paper: NMS on the association score) or "revised" (after
@@ -91,6 +100,8 @@ class PipelineConfig:
     gate_3d: bool = True
     gate_tolerance: float = 0.25
     gate_width: bool = True
+    id_alternatives: int = 1
+    id_margin: float = 0.05
     viewpoint_filtering: bool = True
     orientation_prior: bool = True
     good_chamfer_voxels: float = 1.0

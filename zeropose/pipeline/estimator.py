@@ -194,10 +194,15 @@ class Estimator:
         # colour-free cosines run higher (fewer dims tell things apart): their own threshold
         thresholds = [cfg.colour_free_threshold if f else cfg.score_threshold for f in emb.free]
         cands: list[_Candidate] = []
+        alternatives: list[_Candidate] = []  # runner-up ids of a proposal, for registration to settle
         fx = float(frame.intrinsics.fx)
         for i, p in enumerate(proposals):
             extent = None  # the proposal's 3D extent, made on first need, judged per object
+            ranked = assoc.object_scores[i] - (baseline if baseline is not None else 0.0)
+            first_rank, picked = None, 0
             for n in assoc.ranked_objects(i, baseline):
+                if first_rank is not None and first_rank - ranked[n] > cfg.id_margin:
+                    break  # the rest rank too far below the proposal's id
                 score = float(assoc.object_scores[i, n])
                 if score < thresholds[n]:
                     continue
@@ -209,8 +214,15 @@ class Estimator:
                     if cfg.gate_width and not extent.fits_width(
                             self._max_width(sets[n]), cfg.gate_tolerance, _WIDTH_MARGIN_PX * extent.depth_mm / fx):
                         continue
-                cands.append(_Candidate(p.mask, int(n), score, int(assoc.object_template_index[i, n]), i))
-                break
+                cand = _Candidate(p.mask, int(n), score, int(assoc.object_template_index[i, n]), i)
+                if first_rank is None:
+                    cands.append(cand)
+                    first_rank = float(ranked[n])
+                else:
+                    alternatives.append(cand)
+                picked += 1
+                if picked > cfg.id_alternatives:
+                    break
         if cands and cfg.nms_stage == "discovery":
             cands = self._suppress(cands, [c.mask for c in cands], np.array([c.score for c in cands]), cfg)
         elif cands:
@@ -218,6 +230,9 @@ class Estimator:
             scores = np.array([c.score for c in cands])
             keep = mask_nms(np.stack([c.mask for c in cands]), scores, cfg.pre_nms_iou)
             cands = [cands[k] for k in keep[: cfg.max_oriented]]
+        if alternatives and cands:
+            kept = {c.proposal_index for c in cands}
+            cands += [a for a in alternatives if a.proposal_index in kept]
         return cands, emb, len(proposals)
 
     @staticmethod
@@ -357,7 +372,14 @@ class Estimator:
                 score = revise_score(disc_score, float(sp[best]), vis, cfg.weights)
                 oriented.append((c, k_idx, float(sp[best]), vis, score, disc_score))
         if oriented and masks is None and cfg.nms_stage == "revised":
-            oriented = self._suppress(oriented, [o[0].mask for o in oriented], np.array([o[4] for o in oriented]), cfg)
+            # alternatives of one proposal share its mask: suppress proposals (by their best
+            # revised score), keep every id of the ones that stay
+            groups: dict[int, list] = {}
+            for o in oriented:
+                groups.setdefault(o[0].proposal_index, []).append(o)
+            reps = [max(g, key=lambda o: o[4]) for g in groups.values()]
+            reps = self._suppress(reps, [o[0].mask for o in reps], np.array([o[4] for o in reps]), cfg)
+            oriented = [o for r in reps for o in groups[r[0].proposal_index]]
         oriented.sort(key=lambda o: -o[4])
         oriented = [o for o in oriented if o[4] >= cfg.min_score][: cfg.max_instances]
         t_orient = time.perf_counter() - t1
@@ -365,6 +387,7 @@ class Estimator:
         # Registration
         t2 = time.perf_counter()
         instances = []
+        sources: list[int] = []  # the proposal each instance came from
         misses: dict[int, int] = {}
         tasks: list[Any] = [None] * len(oriented)
         searched: Iterator[Any] = itertools.repeat(None)  # in-process: each search runs in _register
@@ -394,9 +417,16 @@ class Estimator:
                 instances.append(
                     Instance(ts.object_id, final, c.mask, bbox, pose, discovery_score=disc_score, patch_score=sp_best, visibility=vis)
                 )
+                sources.append(c.proposal_index if masks is None else -1 - n)
         finally:
             if parallel:  # drop the workers' searches not started (an exception ended the loop)
                 searched.close()
+        if cfg.id_alternatives > 0:  # one id per proposal: the best final score (registered fit included)
+            top: dict[int, int] = {}
+            for j, src in enumerate(sources):
+                if src not in top or instances[j].score > instances[top[src]].score:
+                    top[src] = j
+            instances = [instances[j] for j in sorted(top.values())]
         instances = _dedup_poses(instances, {ts.object_id: ts for ts in sets}, cfg.pose_nms_frac)
         t_reg = time.perf_counter() - t2
         total = time.perf_counter() - t_start
