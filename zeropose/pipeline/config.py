@@ -139,6 +139,10 @@ class PipelineConfig:
             raise ValueError(f"top_k must be >= 1, got {self.top_k}")
         if self.max_instances < 1:
             raise ValueError(f"max_instances must be >= 1, got {self.max_instances}")
+        if self.id_alternatives < 0:
+            raise ValueError(f"id_alternatives must be >= 0, got {self.id_alternatives}")
+        if not self.id_margin >= 0:
+            raise ValueError(f"id_margin must be >= 0, got {self.id_margin}")
 
     def with_overrides(self, **overrides) -> "PipelineConfig":
         """A copy with some fields replaced; unknown names raise ``ValueError``."""

@@ -1,0 +1,29 @@
+"""PipelineConfig: typed defaults, checked values, per-call overrides."""
+
+import pytest
+
+from zeropose.pipeline import PipelineConfig
+
+
+@pytest.mark.parametrize("field, value, message", [
+    ("top_k", 0, "top_k must be >= 1, got 0"),
+    ("max_instances", 0, "max_instances must be >= 1, got 0"),
+    ("id_alternatives", -1, "id_alternatives must be >= 0, got -1"),
+    ("id_margin", -0.1, "id_margin must be >= 0, got -0.1"),
+    ("id_margin", float("nan"), "id_margin must be >= 0, got nan"),
+    ("grey_cad_colour", "grey", "grey_cad_colour must be 'ignore' or 'match'"),
+    ("min_quality", 1.5, r"min_quality must be in \[0, 1\], got 1.5"),
+])
+def test_bad_values_name_the_field(field, value, message):
+    with pytest.raises(ValueError, match=message):
+        PipelineConfig(**{field: value})
+    with pytest.raises(ValueError, match=message):
+        PipelineConfig().with_overrides(**{field: value})
+
+
+def test_overrides_copy_and_unknown_names_are_refused():
+    base = PipelineConfig()
+    fast = base.with_overrides(id_alternatives=0)
+    assert fast.id_alternatives == 0 and base.id_alternatives == 1 and fast.gate_width is True
+    with pytest.raises(ValueError, match=r"unknown pipeline option\(s\) \['id_alternative'\]"):
+        base.with_overrides(id_alternative=0)
