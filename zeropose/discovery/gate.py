@@ -119,6 +119,7 @@ class ProposalExtent:
         self._extent: float | None = None
         self._width: float | None = None
         self._flat: np.ndarray | None = None
+        self._depth: float | None = None
         self._side = self._diagonal = 0.0
         self._box_ok = 2 <= len(self._core) <= _MAX_POINTS
         if self._box_ok:
@@ -163,7 +164,9 @@ class ProposalExtent:
     @property
     def depth_mm(self) -> float:
         """Median distance along z (mm) of the robust core (0 when there is nothing to judge)."""
-        return float(np.median(self._core[:, 2])) if self._judged and len(self._core) else 0.0
+        if self._depth is None:
+            self._depth = float(np.median(self._core[:, 2])) if self._judged and len(self._core) else 0.0
+        return self._depth
 
     @property
     def extent_mm(self) -> float:

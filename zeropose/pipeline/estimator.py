@@ -7,7 +7,7 @@ import threading
 import time
 import weakref
 from dataclasses import dataclass
-from typing import Any, Iterator, Sequence
+from typing import Any, Callable, Iterator, Sequence
 
 import numpy as np
 
@@ -246,21 +246,29 @@ class Estimator:
             keep = keep[suppress_contained(stack[keep], scores[keep], cfg.suppress_parts)]
         return [items[k] for k in keep]
 
+    def _per_set(self, cache: weakref.WeakKeyDictionary, ts: Any, key: Any, make: Callable[[], Any]) -> Any:
+        """``make()`` once per template set and key. The cache holds the set weakly, so an evicted
+        set and its entries are freed together; ``make`` runs outside the lock (two threads may
+        both make an entry: the same value)."""
+        with self._lock:
+            hit = cache.setdefault(ts, {}).get(key)
+        if hit is None:
+            hit = make()
+            with self._lock:
+                cache[ts][key] = hit
+        return hit
+
     def _view(self, ts: Any, colour_free: bool) -> "_TemplateView":
         """The object's template embeddings as compared (with or without colour) and its packed
-        valid template patches (built once per template set and view; the cache holds the set
-        weakly, so an evicted set and its index are freed together)."""
-        with self._lock:
-            hit = self._patch_cache.setdefault(ts, {}).get(colour_free)
-        if hit is None:
+        valid template patches (once per template set and view)."""
+
+        def make() -> _TemplateView:
             if colour_free:
                 cf = self.visual_backend.colour_free(VisualEmbeddings(ts.image_emb, ts.patch_emb, ts.patch_valid))
-                hit = _TemplateView(cf.image, PatchIndex.build(cf.patches, ts.patch_valid))
-            else:
-                hit = _TemplateView(ts.image_emb, PatchIndex.build(ts.patch_emb, ts.patch_valid))
-            with self._lock:
-                self._patch_cache[ts][colour_free] = hit
-        return hit
+                return _TemplateView(cf.image, PatchIndex.build(cf.patches, ts.patch_valid))
+            return _TemplateView(ts.image_emb, PatchIndex.build(ts.patch_emb, ts.patch_valid))
+
+        return self._per_set(self._patch_cache, ts, colour_free, make)
 
     def _comparable(self, emb: VisualEmbeddings, sets: Sequence[Any], cfg: PipelineConfig) -> "_Comparable":
         """Proposal embeddings as each prompted object compares them: without colour for an
@@ -271,23 +279,11 @@ class Estimator:
 
     def _max_width(self, ts: Any) -> float:
         """The object's :func:`~zeropose.discovery.gate.max_silhouette_width` (mm), once per set."""
-        with self._lock:
-            hit = self._width_cache.get(ts)
-        if hit is None:
-            hit = max_silhouette_width(ts.model_points)
-            with self._lock:
-                self._width_cache[ts] = hit
-        return hit
+        return self._per_set(self._width_cache, ts, None, lambda: max_silhouette_width(ts.model_points))
 
     def _full_model_embedding(self, ts: Any, cfg: PipelineConfig):
-        with self._lock:
-            per_config = self._full_cache.setdefault(ts, {})
-            hit = per_config.get(cfg.registration)
-        if hit is None:
-            hit = compute_geometric_embedding(ts.model_points, ts.radius, cfg.registration)
-            with self._lock:
-                per_config[cfg.registration] = hit
-        return hit
+        return self._per_set(self._full_cache, ts, cfg.registration,
+                             lambda: compute_geometric_embedding(ts.model_points, ts.radius, cfg.registration))
 
     # -- public ----------------------------------------------------------------------------
     def estimate(
