@@ -14,7 +14,9 @@ COPY migrations ./migrations
 COPY alembic.ini ./
 ARG EXTRAS=""
 RUN python -m venv /srv/venv && /srv/venv/bin/pip install -q --upgrade pip \
-    && /srv/venv/bin/pip install -q -e ".${EXTRAS:+[$EXTRAS]}"
+    && /srv/venv/bin/pip install -q -e ".${EXTRAS:+[$EXTRAS]}" \
+    && /srv/venv/bin/python -c "from zeropose.registration import warm_kernels; warm_kernels()"
+# (the last step compiles the numba kernels into the image's cache: no compilation at start-up)
 ENV PATH=/srv/venv/bin:$PATH
 VOLUME /data
 EXPOSE 8000

@@ -26,4 +26,6 @@ fi
 case ",${EXTRAS}," in
   *,neural,*) .venv/bin/pip install -q --no-deps ultralytics==8.4.190 ;;  # FastSAM; --no-deps keeps opencv-python out
 esac
+# compile the numba registration kernels into their disk cache now (~20 s once), not at the first frame
+.venv/bin/python -c "from zeropose.registration import warm_kernels; warm_kernels()"
 echo "setup: done (.venv, extras: ${EXTRAS})"

@@ -114,7 +114,11 @@ class EstimatorPool:
         return pool
 
     def warm_up(self) -> None:
-        """One tiny embedding so lazily loaded weights are in memory before the first request."""
+        """One tiny embedding so lazily loaded weights are in memory before the first request,
+        and the registration kernels compiled (or loaded from numba's disk cache)."""
+        from zeropose.registration import warm_kernels
+
+        log.info("registration kernels ready", extra={"kernels_s": round(warm_kernels(), 3)})
         size = int(getattr(self.visual, "crop_size", 224))
         crops = np.zeros((1, size, size, 3), np.uint8)
         masks = np.ones((1, size, size), bool)

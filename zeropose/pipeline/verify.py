@@ -12,11 +12,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from zeropose.geometry.checks import check_shape
 from zeropose.geometry.transforms import invert_transform
 from zeropose.pipeline.fit import PosedModel, depth_fit, pose_model
+from zeropose.registration.icp import icp
+from zeropose.registration.neighbours import NeighbourGrid
 
 
 @dataclass(frozen=True)
@@ -72,14 +73,14 @@ def colour_agreement(
 
 
 def refine_to_scene(cam_from_model: np.ndarray, scene_pts: np.ndarray, model_pts: np.ndarray, cut_mm: float,
-                    model_tree: cKDTree | None = None) -> np.ndarray:
+                    model_grid: NeighbourGrid | None = None) -> np.ndarray:
     """ICP of the scene points (N, 3) mm onto the model surface samples (M, 3) mm from a pose
-    (``model_tree``: a KD-tree of ``model_pts``, when the caller already has one)."""
-    from zeropose.registration.icp import icp
-
+    (``model_grid``: a :class:`NeighbourGrid` of ``model_pts``, when the caller already has one)."""
     cuts = [cut_mm * f for f in (2.0, 1.5, 1.0, 0.7, 0.5, 0.5, 0.5, 0.5)]
+    if model_grid is None:
+        model_grid = NeighbourGrid(model_pts, cut_mm)
     res = icp(np.asarray(scene_pts, np.float64), np.asarray(model_pts, np.float64), invert_transform(cam_from_model), cuts,
-              target_tree=model_tree)
+              target_grid=model_grid)
     return invert_transform(res.target_from_source)
 
 
@@ -110,10 +111,10 @@ def verify_pose(
 
     base = score(cam_from_model)
     best = base
-    tree = cKDTree(np.asarray(model_points, np.float64))  # one tree for the three flips' ICP
+    grid = NeighbourGrid(model_points, tol_mm)  # one grid for the three flips' ICP
     for F in flips_about_center(center):
         try:
-            T = refine_to_scene(cam_from_model @ F, scene_pts, model_points, tol_mm, tree)
+            T = refine_to_scene(cam_from_model @ F, scene_pts, model_points, tol_mm, grid)
         except (ValueError, np.linalg.LinAlgError):
             continue
         h = score(T)

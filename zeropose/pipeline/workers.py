@@ -44,7 +44,9 @@ def _warm(_: int) -> bool:
     import zeropose.pipeline.embed_task  # noqa: F401  (the imports a task needs, done once per worker)
     import zeropose.pipeline.search  # noqa: F401
     import zeropose.visual.handcrafted  # noqa: F401
+    from zeropose.registration import warm_kernels
 
+    warm_kernels()  # the compiled registration kernels, loaded from numba's disk cache
     return True
 
 

@@ -1,9 +1,11 @@
 """Registration stage: geometric embeddings, mean shift, FPFH + RANSAC + weighted SVD, Chamfer
 hypothesis selection, ICP, and the classic global-registration baseline.
 
-open3d (FPFH, baseline) is imported only when first needed.
+open3d (FPFH, baseline) is imported only when first needed. The hot loops are numba kernels
+(``_kernels``), compiled on first use and cached on disk; ``warm_kernels()`` does that up front.
 """
 
+from zeropose.registration._kernels import warm as warm_kernels
 from zeropose.registration.baseline import global_registration_baseline
 from zeropose.registration.chamfer import chamfer_distance
 from zeropose.registration.config import RegistrationConfig
@@ -26,4 +28,5 @@ __all__ = [
     "meanshift_inliers",
     "prepare_scene",
     "register",
+    "warm_kernels",
 ]

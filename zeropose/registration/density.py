@@ -3,9 +3,9 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from zeropose.geometry.checks import check_shape
+from zeropose.registration.neighbours import NeighbourGrid
 from zeropose.registration.pointcloud import subsample_indices
 
 
@@ -31,6 +31,6 @@ def density_inliers(
     if len(pts) == 0:
         return np.zeros(0, dtype=bool)
     ref = subsample_indices(len(pts), max_reference, seed)
-    counts = cKDTree(pts[ref]).query_ball_point(pts, r=radius, return_length=True).astype(np.int64)
+    counts = NeighbourGrid(pts[ref], radius).count(pts, radius)
     counts[ref] -= 1  # a reference point finds itself
     return counts >= max(1.0, min_fraction * float(np.median(counts)))

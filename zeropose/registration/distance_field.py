@@ -31,9 +31,9 @@ class DistanceField:
         occ[ijk[:, 0], ijk[:, 1], ijk[:, 2]] = True
         self.shape = shape
         self.dist = (ndimage.distance_transform_edt(~occ) * cell).astype(np.float32)
-        # padded copy (one inf cell each side) for fast flat lookups in query_coords
-        self._padded = np.pad(self.dist, 1, constant_values=np.inf).ravel()
-        self._pshape = shape + 2
+        # padded copy (one inf cell each side) for fast flat lookups (query_coords, the compiled RANSAC scorer)
+        self.padded = np.pad(self.dist, 1, constant_values=np.inf).ravel()
+        self.padded_shape = shape + 2
 
     def query(self, points: np.ndarray) -> np.ndarray:
         """Distances (...,) float32 for points (..., 3) float; ``inf`` outside the grid."""
@@ -49,11 +49,11 @@ class DistanceField:
     def query_coords(self, x: np.ndarray, y: np.ndarray, z: np.ndarray) -> np.ndarray:
         """Like :meth:`query` for coordinates given as three same-shape float arrays (faster)."""
         inv = 1.0 / self.cell
-        ps = self._pshape
+        ps = self.padded_shape
         idx = []
         for a, o, n in ((x, self.origin[0], ps[0]), (y, self.origin[1], ps[1]), (z, self.origin[2], ps[2])):
             # +1 for the padding; anything below the grid truncates to 0 (an inf cell)
             i = ((a - o) * inv + 1.0).astype(np.int32)
             np.clip(i, 0, n - 1, out=i)
             idx.append(i)
-        return self._padded[(idx[0] * ps[1] + idx[1]) * ps[2] + idx[2]]
+        return self.padded[(idx[0] * ps[1] + idx[1]) * ps[2] + idx[2]]

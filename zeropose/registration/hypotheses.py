@@ -5,10 +5,11 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from zeropose.geometry.transforms import invert_transform
+from zeropose.registration._kernels import field_overlap
 from zeropose.registration.distance_field import DistanceField
+from zeropose.registration.neighbours import NeighbourGrid
 
 
 def overlap_scorer(
@@ -19,12 +20,14 @@ def overlap_scorer(
     ``model_pts`` (P, 3) float. For rotations (B, 3, 3) and translations (B, 3) mapping model to
     scene, returns (B,) ``sum_p max(0, 1 - d_p^2 / thr^2)``, d the distance to the scene.
     """
-    pts_t = np.ascontiguousarray(np.asarray(model_pts, dtype=np.float64).T)  # (3, P)
+    pts = np.ascontiguousarray(np.asarray(model_pts, dtype=np.float64))
+    origin = np.ascontiguousarray(field.origin, dtype=np.float64)
+    pshape = np.asarray(field.padded_shape, dtype=np.int64)
+    inv, inv_thr = 1.0 / field.cell, 1.0 / thr
 
     def score(R: np.ndarray, t: np.ndarray) -> np.ndarray:
-        moved = (R.reshape(-1, 3) @ pts_t).reshape(len(R), 3, -1) + t[:, :, None]  # (B, 3, P)
-        d = field.query_coords(moved[:, 0], moved[:, 1], moved[:, 2])
-        return np.maximum(1.0 - (d * (1.0 / thr)) ** 2, 0.0).sum(axis=1)  # inf -> 0
+        return field_overlap(np.ascontiguousarray(R, dtype=np.float64), np.ascontiguousarray(t, dtype=np.float64), pts,
+                             field.padded, origin, inv, pshape, inv_thr)
 
     return score
 
@@ -39,7 +42,7 @@ def rank_by_overlap(
     """
     inv = np.stack([invert_transform(T) for T in scene_from_model])  # model_from_scene
     moved = np.einsum("hij,sj->hsi", inv[:, :3, :3], np.asarray(scene_pts, dtype=np.float64)) + inv[:, None, :3, 3]
-    d, _ = cKDTree(np.asarray(model_pts, dtype=np.float64)).query(moved.reshape(-1, 3), k=1, distance_upper_bound=thr)
+    d, _ = NeighbourGrid(model_pts, thr).query(moved.reshape(-1, 3), 1, thr)
     d = d.reshape(len(inv), len(scene_pts))
     score = np.where(np.isfinite(d), 1.0 - (d / thr) ** 2, 0.0).sum(axis=1)
     return np.argsort(-score, kind="stable")

@@ -6,9 +6,9 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.spatial.distance import cdist
 
 from zeropose.geometry.checks import check_shape
+from zeropose.registration._kernels import compat_graph, distinct_poses
 from zeropose.registration.rigid import rigid_from_triplets, rigid_weighted_unchecked
 
 
@@ -97,11 +97,8 @@ def ransac_rigid(
         return None
     rng = np.random.default_rng(seed)
     thr2 = threshold * threshold
-    ls = cdist(src, src)
-    ld = cdist(dst, dst)
-    lo, hi = np.minimum(ls, ld), np.maximum(ls, ld)
-    compat = (lo >= edge_ratio * hi) & (lo > threshold)
-    deg = compat.sum(axis=1)
+    compat, deg, nbr_ptr, nbr_idx = compat_graph(np.ascontiguousarray(src), np.ascontiguousarray(dst),
+                                                 float(edge_ratio), float(threshold))
     if deg.max() < 2:
         return None
     p_first = deg / deg.sum()
@@ -109,9 +106,7 @@ def ransac_rigid(
     # made once here instead of at every batch (same draws, same bits)
     cdf = p_first.cumsum()
     cdf /= cdf[-1]
-    # compatible neighbours of each match, CSR-style, for O(1) uniform picks
-    nbr_ptr = np.concatenate([[0], np.cumsum(deg)])
-    nbr_idx = np.nonzero(compat)[1]
+    # nbr_idx[nbr_ptr[i]:nbr_ptr[i + 1]]: the compatible neighbours of match i, for O(1) uniform picks
     best_score, best_R, best_t = -1.0, None, None
     pool_s: list[np.ndarray] = []
     pool_R: list[np.ndarray] = []
@@ -183,20 +178,6 @@ def ransac_rigid(
 
 def _distinct(score, R, t, best: np.ndarray, n: int, max_deg: float, max_t: float) -> np.ndarray:
     """Up to n transforms (n, 4, 4) by decreasing score, each distinct from ``best`` and each other."""
-    cos_lim = np.cos(np.radians(max_deg))
-    keep_R = np.zeros((n + 1, 3, 3))
-    keep_t = np.zeros((n + 1, 3))
-    keep_R[0], keep_t[0] = best[:3, :3], best[:3, 3]
-    m = 1
-    for i in np.argsort(-score, kind="stable"):
-        cos = (np.einsum("ij,kij->k", R[i], keep_R[:m]) - 1.0) / 2.0  # trace(R_i^T R_k)
-        near = (cos > cos_lim) & (np.linalg.norm(keep_t[:m] - t[i], axis=1) < max_t)
-        if near.any():
-            continue
-        keep_R[m], keep_t[m] = R[i], t[i]
-        m += 1
-        if m > n:
-            break
-    out = np.tile(np.eye(4), (m - 1, 1, 1))
-    out[:, :3, :3], out[:, :3, 3] = keep_R[1:m], keep_t[1:m]
-    return out
+    order = np.argsort(-score, kind="stable")
+    return distinct_poses(order, np.ascontiguousarray(R, dtype=np.float64), np.ascontiguousarray(t, dtype=np.float64),
+                          np.ascontiguousarray(best, dtype=np.float64), int(n), float(np.cos(np.radians(max_deg))), float(max_t))

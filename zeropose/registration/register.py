@@ -37,6 +37,7 @@ from zeropose.registration.errors import RegistrationError
 from zeropose.registration.hypotheses import overlap_scorer, rank_by_overlap
 from zeropose.registration.icp import icp
 from zeropose.registration.meanshift import meanshift_inliers
+from zeropose.registration.neighbours import NeighbourGrid
 from zeropose.registration.pointcloud import subsample_indices
 from zeropose.registration.ransac import match_features, ransac_rigid
 
@@ -142,11 +143,12 @@ def _centred(prior: np.ndarray, c: GeometricEmbedding, scene_centroid: np.ndarra
     return T
 
 
-def _scene_overlap(scene_pts: np.ndarray, scene_from_model: np.ndarray, tree: cKDTree, thr: float) -> float:
+def _scene_overlap(scene_pts: np.ndarray, scene_from_model: np.ndarray, grid: NeighbourGrid, thr: float) -> float:
     """Mean over scene points (S, 3) of ``max(0, 1 - d^2 / thr^2)``, d the distance to the
-    candidate cloud (``tree``, model frame) posed by ``scene_from_model`` (4, 4)."""
+    candidate cloud (``grid``, model frame) posed by ``scene_from_model`` (4, 4)."""
     inv = invert_transform(scene_from_model)
-    d, _ = tree.query(scene_pts @ inv[:3, :3].T + inv[:3, 3], k=1, distance_upper_bound=thr)
+    d, _ = grid.query(scene_pts @ inv[:3, :3].T + inv[:3, 3], 1, thr)
+    d = d[:, 0]
     return float(np.where(np.isfinite(d), 1.0 - (d / thr) ** 2, 0.0).mean())
 
 
@@ -242,7 +244,8 @@ def register(
     per_cand = [float("inf")] * k
     best_T: list[np.ndarray | None] = [None] * k
     best_src = [""] * k
-    trees: list[cKDTree | None] = [None] * k
+    trees: list[cKDTree | None] = [None] * k  # Chamfer (unbounded nearest distances)
+    grids: list[NeighbourGrid | None] = [None] * k  # fine matching (cut-bounded)
     pending: list[tuple[int, str, np.ndarray]] = []  # (candidate, source, scene_from_model)
     for i, c in enumerate(candidates):
         if c.num_coarse < 3 or c.num_fine < 3:
@@ -252,15 +255,16 @@ def register(
             hyps += [("prior", priors[i]), ("prior_centred", _centred(priors[i], c, scene_fine.mean(axis=0)))]
         if hyps:
             trees[i] = cKDTree(c.fine_points.astype(np.float64))
+            grids[i] = NeighbourGrid(c.fine_points, min(fine_cuts))
             pending += [(i, name, T) for name, T in hyps]
     if config.refine_budget and len(pending) > config.refine_budget:
-        overlap = [_scene_overlap(hyp_pts, T, trees[i], thr) for i, _, T in pending]
+        overlap = [_scene_overlap(hyp_pts, T, grids[i], thr) for i, _, T in pending]
         order = np.argsort(-np.asarray(overlap), kind="stable")[: config.refine_budget]
         pending = [pending[j] for j in sorted(order)]
     for i, name, scene_from_model in pending:
         c, tree = candidates[i], trees[i]
         res = icp(hyp_pts, c.fine_points, invert_transform(scene_from_model), fine_cuts,
-                  target_tree=tree, source_features=hyp_feat, target_features=c.fine_fpfh,
+                  target_grid=grids[i], source_features=hyp_feat, target_features=c.fine_fpfh,
                   feature_sigma=config.fine_feature_sigma, k=config.fine_neighbours)
         T_ms = res.target_from_source
         ch = float(nearest_distances(hyp_pts @ T_ms[:3, :3].T + T_ms[:3, 3], tree).mean())
@@ -278,14 +282,14 @@ def register(
             usable = [c for c in candidates if c.num_fine >= 3]
             tgt = np.concatenate([c.fine_points for c in usable]).astype(np.float64)
             nrm = np.concatenate([c.fine_normals for c in usable]).astype(np.float64)
-            icp_tree = cKDTree(tgt)
+            icp_grid = NeighbourGrid(tgt, fit_cut)
         else:
             tgt = candidates[best].fine_points.astype(np.float64)
             nrm = candidates[best].fine_normals.astype(np.float64)
-            icp_tree = tree
+            icp_grid = NeighbourGrid(tgt, fit_cut)
         res = icp(scene_fine, tgt, model_from_scene, [fit_cut] * config.icp_max_iterations,
                   target_normals=nrm if config.icp_method == "point_to_plane" else None,
-                  target_tree=icp_tree, tolerance=config.icp_tolerance)
+                  target_grid=icp_grid, tolerance=config.icp_tolerance)
         model_from_scene = res.target_from_source
     d = nearest_distances(scene_fine @ model_from_scene[:3, :3].T + model_from_scene[:3, 3], tree)
     cam_from_model = invert_transform(model_from_scene)
