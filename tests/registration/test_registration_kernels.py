@@ -152,3 +152,30 @@ def test_distinct_alternatives_equal_their_loop_definition():
         if len(keep) > 8:
             break
     np.testing.assert_allclose(got, np.stack(keep[1:]), atol=1e-12)
+
+
+@pytest.mark.parametrize("compiled", [True, False])
+def test_ransac_with_the_overlap_scorer_recovers_the_pose_both_ways(compiled):
+    from scipy.spatial.transform import Rotation
+
+    from zeropose.registration.ransac import ransac_rigid
+
+    rng = np.random.default_rng(11)
+    model = _cloud(12, 300)
+    R = Rotation.from_rotvec([0.3, -0.5, 0.8]).as_matrix()
+    t = np.array([0.2, -0.1, 0.4])
+    scene = model @ R.T + t
+    src = model[:120].copy()
+    dst = scene[:120] + rng.normal(scale=0.005, size=(120, 3))
+    dst[:40] = rng.uniform(-1.5, 1.5, (40, 3))  # a third of the matches are wrong
+    scorer = overlap_scorer(DistanceField(scene, cell=0.02, margin=0.1), model[::3], 0.05)
+    use = scorer if compiled else (lambda R_, t_: scorer(R_, t_))  # a plain callable: the numpy loop
+    res = ransac_rigid(src, dst, 0.05, max_iterations=512, seed=3, num_alternatives=4, scorer=use)
+    np.testing.assert_allclose(res.dst_from_src[:3, :3], R, atol=2e-2)
+    np.testing.assert_allclose(res.dst_from_src[:3, 3], t, atol=2e-2)
+    assert len(res.alternatives) <= 4
+    for A in res.alternatives:  # each runner-up is another pose than the winner
+        cos = (np.trace(A[:3, :3].T @ res.dst_from_src[:3, :3]) - 1) / 2
+        assert cos < np.cos(np.radians(10.0)) or np.linalg.norm(A[:3, 3] - res.dst_from_src[:3, 3]) >= 0.1
+    again = ransac_rigid(src, dst, 0.05, max_iterations=512, seed=3, num_alternatives=4, scorer=use)
+    np.testing.assert_array_equal(res.dst_from_src, again.dst_from_src)  # seeded: the same result

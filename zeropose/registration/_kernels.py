@@ -488,6 +488,58 @@ def distinct_poses(order, R, t, best, n, cos_lim, max_t):  # pragma: no cover - 
     return out
 
 
+@njit
+def _pick(cdf, u):  # pragma: no cover - compiled
+    """First index whose cdf value exceeds u (``searchsorted(cdf, u, "right")``), clipped."""
+    lo, hi = 0, len(cdf)
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if cdf[mid] <= u:
+            lo = mid + 1
+        else:
+            hi = mid
+    return min(lo, len(cdf) - 1)
+
+
+@njit
+def overlap_samples(src, dst, compat, deg, ptr, nbr, cdf, max_iterations, seed, pts, padded, origin, inv, pshape,
+                    inv_thr):  # pragma: no cover - compiled
+    """RANSAC's sampling with the overlap scorer, fused: up to ``max_iterations`` minimal
+    samples (first match by ``cdf``, two more among its compatible matches, kept when those two
+    are compatible too; at most 4 x max_iterations draws), each posed by the triangle solver
+    and scored by :func:`field_overlap`. Seeded (numba's generator, seeded here).
+    Returns (R (n, 3, 3), t (n, 3), scores (n,)) of the n finite samples, in draw order."""
+    np.random.seed(seed)
+    R = np.empty((max_iterations, 3, 3))
+    t = np.empty((max_iterations, 3))
+    score = np.empty(max_iterations)
+    tri_s = np.empty((1, 3, 3))
+    tri_d = np.empty((1, 3, 3))
+    n = 0
+    drawn = 0
+    for _ in range(4 * max_iterations):
+        if drawn >= max_iterations:
+            break
+        i = _pick(cdf, np.random.random())
+        j = nbr[ptr[i] + int(np.random.random() * deg[i])]
+        k = nbr[ptr[i] + int(np.random.random() * deg[i])]
+        if j == k or not compat[j, k]:
+            continue
+        drawn += 1
+        for a in range(3):
+            tri_s[0, 0, a], tri_s[0, 1, a], tri_s[0, 2, a] = src[i, a], src[j, a], src[k, a]
+            tri_d[0, 0, a], tri_d[0, 1, a], tri_d[0, 2, a] = dst[i, a], dst[j, a], dst[k, a]
+        Ri, ti = triplet_poses(tri_s, tri_d)
+        if not np.isfinite(Ri).all():
+            continue
+        R[n] = Ri[0]
+        t[n] = ti[0]
+        n += 1
+    if n:
+        score[:n] = field_overlap(R[:n], t[:n], pts, padded, origin, inv, pshape, inv_thr)
+    return R[:n], t[:n], score[:n]
+
+
 def warm() -> float:
     """Compile (or load from the disk cache) every kernel, through the public functions that
     call them with the production argument types, on tiny inputs; returns the seconds taken.

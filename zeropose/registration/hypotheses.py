@@ -2,34 +2,42 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 
+from zeropose.geometry.checks import check_shape
 from zeropose.geometry.transforms import invert_transform
 from zeropose.registration._kernels import field_overlap
 from zeropose.registration.distance_field import DistanceField
 from zeropose.registration.neighbours import NeighbourGrid
 
 
-def overlap_scorer(
-    field: DistanceField, model_pts: np.ndarray, thr: float
-) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+class OverlapScorer:
     """Scorer for :func:`ransac_rigid`: overlap of posed model points with a scene distance field.
 
-    ``model_pts`` (P, 3) float. For rotations (B, 3, 3) and translations (B, 3) mapping model to
-    scene, returns (B,) ``sum_p max(0, 1 - d_p^2 / thr^2)``, d the distance to the scene.
+    For rotations (B, 3, 3) and translations (B, 3) mapping model to scene, ``scorer(R, t)``
+    returns (B,) ``sum_p max(0, 1 - d_p^2 / thr^2)``, d the field's distance to the scene at
+    each posed model point (P, 3). :func:`ransac_rigid` recognises it and runs its whole
+    sampling loop compiled.
     """
-    pts = np.ascontiguousarray(np.asarray(model_pts, dtype=np.float64))
-    origin = np.ascontiguousarray(field.origin, dtype=np.float64)
-    pshape = np.asarray(field.padded_shape, dtype=np.int64)
-    inv, inv_thr = 1.0 / field.cell, 1.0 / thr
 
-    def score(R: np.ndarray, t: np.ndarray) -> np.ndarray:
-        return field_overlap(np.ascontiguousarray(R, dtype=np.float64), np.ascontiguousarray(t, dtype=np.float64), pts,
-                             field.padded, origin, inv, pshape, inv_thr)
+    def __init__(self, field: DistanceField, model_pts: np.ndarray, thr: float) -> None:
+        self.points = np.ascontiguousarray(check_shape("model_pts", model_pts, (None, 3)), dtype=np.float64)
+        if not thr > 0:
+            raise ValueError(f"thr must be > 0, got {thr}")
+        self.padded = field.padded
+        self.origin = np.ascontiguousarray(field.origin, dtype=np.float64)
+        self.padded_shape = np.asarray(field.padded_shape, dtype=np.int64)
+        self.inv_cell = 1.0 / field.cell
+        self.inv_thr = 1.0 / thr
 
-    return score
+    def __call__(self, R: np.ndarray, t: np.ndarray) -> np.ndarray:
+        return field_overlap(np.ascontiguousarray(R, dtype=np.float64), np.ascontiguousarray(t, dtype=np.float64),
+                             self.points, self.padded, self.origin, self.inv_cell, self.padded_shape, self.inv_thr)
+
+
+def overlap_scorer(field: DistanceField, model_pts: np.ndarray, thr: float) -> OverlapScorer:
+    """An :class:`OverlapScorer` of model points (P, 3) float against ``field``, cut ``thr``."""
+    return OverlapScorer(field, model_pts, thr)
 
 
 def rank_by_overlap(

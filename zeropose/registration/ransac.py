@@ -8,7 +8,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from zeropose.geometry.checks import check_shape
-from zeropose.registration._kernels import compat_graph, distinct_poses
+from zeropose.registration._kernels import compat_graph, distinct_poses, overlap_samples
+from zeropose.registration.hypotheses import OverlapScorer
 from zeropose.registration.rigid import rigid_from_triplets, rigid_weighted_unchecked
 
 
@@ -82,7 +83,10 @@ def ransac_rigid(
     matches, stopping early once ``confidence`` is reached (classic bound from the best inlier
     share; conservative for this sampler). A ``scorer`` mapping rotations (B, 3, 3) and
     translations (B, 3) to scores (B,) (higher is better, e.g. a geometric overlap) replaces
-    it; then ``max_iterations`` samples are always drawn.
+    it; then ``max_iterations`` samples are always drawn. With an
+    :class:`~zeropose.registration.hypotheses.OverlapScorer` (what registration uses) the
+    sampling, solving and scoring run in one compiled loop (its own seeded generator: other
+    draws than the numpy loop's, as good); any other callable runs the numpy loop.
 
     The winner is refitted on its match inliers (weighted SVD, up to ``refine_steps`` times;
     with a ``scorer``, the refit is kept only if it scores no lower). Up to ``num_alternatives``
@@ -107,6 +111,15 @@ def ransac_rigid(
     cdf = p_first.cumsum()
     cdf /= cdf[-1]
     # nbr_idx[nbr_ptr[i]:nbr_ptr[i + 1]]: the compatible neighbours of match i, for O(1) uniform picks
+    if isinstance(scorer, OverlapScorer):  # the whole sampling loop compiled (numba's generator)
+        pool_R, pool_t, pool_s = overlap_samples(src, dst, compat, deg, nbr_ptr, nbr_idx, cdf, int(max_iterations),
+                                                 int(seed) % 2**32, scorer.points, scorer.padded, scorer.origin,
+                                                 scorer.inv_cell, scorer.padded_shape, scorer.inv_thr)
+        if len(pool_s) == 0:
+            return None
+        m = int(np.argmax(pool_s))
+        return _finish(src, dst, thr2, threshold, pool_R[m], pool_t[m], float(pool_s[m]), refine_steps, scorer,
+                       num_alternatives, [pool_s], [pool_R], [pool_t], distinct_deg, len(pool_s))
     best_score, best_R, best_t = -1.0, None, None
     pool_s: list[np.ndarray] = []
     pool_R: list[np.ndarray] = []
@@ -155,6 +168,14 @@ def ransac_rigid(
                 needed = int(np.ceil(np.log(1.0 - confidence) / np.log(1.0 - w)))
     if best_R is None:
         return None
+    return _finish(src, dst, thr2, threshold, best_R, best_t, best_score, refine_steps, scorer, num_alternatives,
+                   pool_s, pool_R, pool_t, distinct_deg, drawn)
+
+
+def _finish(src, dst, thr2, threshold, best_R, best_t, best_score, refine_steps, scorer, num_alternatives,
+            pool_s, pool_R, pool_t, distinct_deg, drawn) -> RansacResult:
+    """Refit the winning sample on its match inliers and pick the distinct runners-up."""
+    C = len(src)
     T = np.eye(4)
     T[:3, :3], T[:3, 3] = best_R, best_t
     T0 = T.copy()
