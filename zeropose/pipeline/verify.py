@@ -78,7 +78,7 @@ def refine_to_scene(cam_from_model: np.ndarray, scene_pts: np.ndarray, model_pts
     (``model_grid``: a :class:`NeighbourGrid` of ``model_pts``, when the caller already has one)."""
     cuts = [cut_mm * f for f in (2.0, 1.5, 1.0, 0.7, 0.5, 0.5, 0.5, 0.5)]
     if model_grid is None:
-        model_grid = NeighbourGrid(model_pts, cut_mm)
+        model_grid = NeighbourGrid(model_pts, max(cut_mm, 1e-3))  # the cell sets speed only
     res = icp(np.asarray(scene_pts, np.float64), np.asarray(model_pts, np.float64), invert_transform(cam_from_model), cuts,
               target_grid=model_grid)
     return invert_transform(res.target_from_source)
@@ -111,7 +111,7 @@ def verify_pose(
 
     base = score(cam_from_model)
     best = base
-    grid = NeighbourGrid(model_points, tol_mm)  # one grid for the three flips' ICP
+    grid = NeighbourGrid(model_points, max(tol_mm, 1e-3))  # one grid for the three flips' ICP
     for F in flips_about_center(center):
         try:
             T = refine_to_scene(cam_from_model @ F, scene_pts, model_points, tol_mm, grid)

@@ -255,7 +255,7 @@ def register(
             hyps += [("prior", priors[i]), ("prior_centred", _centred(priors[i], c, scene_fine.mean(axis=0)))]
         if hyps:
             trees[i] = cKDTree(c.fine_points.astype(np.float64))
-            grids[i] = NeighbourGrid(c.fine_points, min(fine_cuts))
+            grids[i] = NeighbourGrid(c.fine_points, min(fine_cuts, default=thr))
             pending += [(i, name, T) for name, T in hyps]
     if config.refine_budget and len(pending) > config.refine_budget:
         overlap = [_scene_overlap(hyp_pts, T, grids[i], thr) for i, _, T in pending]
