@@ -17,7 +17,7 @@ next to DOR and the baseline re-scored on the same frames. Reports of every run 
 The defaults of the pipeline were tuned on the seed-2024 set; ``--seed 7`` gives a held-out set of the
 same kind, for figures nobody tuned on.
 
-Usage: python benchmarks/bop_synth.py [--frames 30] [--ablation-frames 4] [--templates 42] [--seed 2024] [--regen]
+Usage: python benchmarks/bop_synth.py [--frames 30] [--ablation-frames 4] [--templates 42] [--seed 2024] [--seeds 1] [--regen]
 """
 
 from __future__ import annotations
@@ -148,8 +148,12 @@ def main() -> None:
     ap.add_argument("--regen", action="store_true", help="regenerate the dataset")
     ap.add_argument("--seed", type=int, default=SEED, help=f"scene seed (default {SEED}: the development set "
                     "every default was tuned on; any other seed gives a held-out set)")
+    ap.add_argument("--seeds", type=int, default=1, help="also run DOR and DOR with grey CAD with registration seeds "
+                    "1..N-1 and print each row's AR per seed, mean and range (RANSAC's draws move AR by a few hundredths)")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args()
+    if args.seeds < 1:
+        sys.exit("--seeds must be >= 1")
     if args.ablation_frames > args.frames:
         sys.exit("--ablation-frames must be <= --frames")
 
@@ -194,6 +198,9 @@ def main() -> None:
         for name in ("no viewpoint filtering", "no normalisation", "top-1", "GT masks"):
             r = runs[name]
             rows.append(_row(f"{name} [first {n}]", len(r.images), r.scores, r.map, r.seconds_per_image, bs_row))
+        for seed in range(1, args.seeds):
+            run(f"DOR (top-5) rs{seed}", replace(base_cfg, registration_seed=seed))
+            run(f"DOR, grey CAD rs{seed}", replace(base_cfg, grey_cad=True, registration_seed=seed))
     finally:
         renderer.close()
 
@@ -211,6 +218,14 @@ def main() -> None:
         f"obj {k} {v.ar:.3f} / {grey.scores.per_object[k].ar:.3f}" for k, v in dor.scores.per_object.items()))
     print("DOR per visibility bucket: " + ", ".join(f"{k} AR {v.ar:.3f} (n={v.n_targets})" for k, v in dor.scores.per_visibility.items()))
     print("ratios (x_base) are against the baseline on the same frames; s_per_img is wall-clock per image on this machine")
+    if args.seeds > 1:
+        spread = []
+        for name in ("DOR (top-5)", "DOR, grey CAD"):
+            ars = [runs[name].scores.ar] + [runs[f"{name} rs{k}"].scores.ar for k in range(1, args.seeds)]
+            spread.append({"method": name, **{f"AR_seed{k}": a for k, a in enumerate(ars)}, "mean": sum(ars) / len(ars),
+                           "range": max(ars) - min(ars)})
+        print(f"registration seeds 0..{args.seeds - 1} (RANSAC's draws), all {args.frames} frames:")
+        print(table(spread, list(spread[0])))
     print(f"dataset {'generated' if t_data > 5 else 'reused'} ({info['generated_s']:.0f} s when generated); "
           f"total wall {time.perf_counter() - t_start:.0f} s; reports in {DATA / 'reports'}")
 

@@ -162,11 +162,13 @@ def test_gt_masks_on_clean_depth_gives_high_ar(gt_mask_result):
 
 
 def test_dor_end_to_end_and_template_cache(work, renderer, gt_mask_result):
-    res = evaluate_dataset(work["ds"], _cfg(work, "dor", top_k=2, max_images=1), renderer=renderer)
+    res = evaluate_dataset(work["ds"], _cfg(work, "dor", top_k=2, max_images=1, registration_seed=3), renderer=renderer)
     _check_scores_in_unit_interval(res)
     _check_files(res)
-    assert res.label == "zeropose-dor-top2-t12"
-    assert res.onboarding_cache_hits == 2  # the GT-masks run onboarded both objects with the same config
+    assert res.label == "zeropose-dor-top2-t12-rs3"
+    assert res.settings["pipeline"]["registration"]["seed"] == 3
+    # the GT-masks run onboarded both objects with the same config (the registration seed is not part of it)
+    assert res.onboarding_cache_hits == 2
     assert res.mean_timings_s["total"] > 0
     assert len(list(work["cache"].glob("*.npz"))) == 2
 
@@ -288,5 +290,8 @@ def test_eval_config_validation_and_labels():
     assert EvalConfig(viewpoint_filtering=False, normalization=False, top_k=1).method_label == "zeropose-dor-novpf-nonorm-top1"
     assert EvalConfig(label="my_method").method_label == "my-method"
     assert EvalConfig(grey_cad=True).method_label == "zeropose-dor-greycad"
+    assert EvalConfig(registration_seed=2).method_label == "zeropose-dor-rs2"  # seeded runs do not overwrite
+    with pytest.raises(ValueError, match="registration_seed"):
+        EvalConfig(registration_seed=-1)
     with pytest.raises(ValueError, match="grey_cad"):
         EvalConfig(method="baseline", grey_cad=True)

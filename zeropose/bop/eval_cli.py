@@ -22,6 +22,7 @@ def _handler(args: argparse.Namespace) -> int:
         normalization=not args.no_normalization, top_k=args.top_k, max_images=args.max_images,
         visual_backend=args.visual, proposal_backend=args.proposals, reference_radius_mm=args.reference_radius,
         vsd=not args.no_vsd, label=args.label, progress=not args.no_progress,
+        registration_seed=args.registration_seed,
     )
     dataset = Path(args.dataset_dir)
     out = Path(args.out) if args.out else Path("eval_reports") / f"{dataset.resolve().name}-{cfg.method_label}"
@@ -66,5 +67,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--label", default=None, help="method name in file names (default from the options)")
     p.add_argument("--no-vsd", action="store_true", help="skip AR_VSD (no rendering)")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--registration-seed", type=int, default=0,
+                   help="seed of the registration's RANSAC (AR moves with it: compare changes over several)")
     p.set_defaults(fn=_handler)
     return p

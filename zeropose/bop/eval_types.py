@@ -38,6 +38,9 @@ class EvalConfig:
     label: method name in file names and the report (None = derived from the options).
     max_model_points: model vertices used by MSSD / MSPD (deterministic subsample above it).
     gallery_frames: best and worst frames each in the gallery.
+    registration_seed: seed of the pipeline's registration (its RANSAC draws; dor only). AR moves
+      with it by more than many changes do (bop_synth development set, seeds 0 / 1 / 2: 0.680 /
+      0.657 / 0.649), so compare changes over several seeds (``benchmarks/bop_synth.py --seeds``).
     """
 
     split: str = "test"
@@ -64,6 +67,7 @@ class EvalConfig:
     gallery_frames: int = 3
     progress: bool = True
     seed: int = 0
+    registration_seed: int = 0
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -80,12 +84,14 @@ class EvalConfig:
             raise ValueError(f"reference_radius_mm must be > 0, got {self.reference_radius_mm}")
         if self.method == "baseline" and self.gt_masks:
             raise ValueError("gt_masks applies to the dor method only")
+        if self.registration_seed < 0:
+            raise ValueError(f"registration_seed must be >= 0, got {self.registration_seed}")
         if self.method == "baseline" and self.grey_cad:
             raise ValueError("grey_cad applies to the dor method only (the baseline uses no appearance)")
 
     @property
     def method_label(self) -> str:
-        """Name used in file names: ``zeropose-dor[-gtmasks][-greycad][-novpf][-nonorm][-topK][-tN]``."""
+        """Name used in file names: ``zeropose-dor[-gtmasks][-greycad][-novpf][-nonorm][-topK][-tN][-rsS]``."""
         if self.label:
             return self.label.replace("_", "-")
         if self.method == "baseline":
@@ -103,6 +109,8 @@ class EvalConfig:
             parts.append(f"top{self.top_k}")
         if self.num_templates != 42:
             parts.append(f"t{self.num_templates}")
+        if self.registration_seed:
+            parts.append(f"rs{self.registration_seed}")
         return "-".join(parts)
 
 

@@ -184,7 +184,8 @@ def evaluate_dataset(dataset_dir: str | Path, config: EvalConfig | None = None, 
 
         onb_cfg = OnboardingConfig(num_templates=cfg.num_templates, visual_backend=cfg.visual_backend, seed=cfg.seed, geometry=reg_cfg)
         pipe_cfg = PipelineConfig(visual_backend=cfg.visual_backend, proposal_backend=cfg.proposal_backend, top_k=cfg.top_k,
-                                  viewpoint_filtering=cfg.viewpoint_filtering, registration=reg_cfg, seed=cfg.seed)
+                                  viewpoint_filtering=cfg.viewpoint_filtering, seed=cfg.seed,
+                                  registration=replace(reg_cfg, seed=cfg.registration_seed))
         sets, onboarding_s, hits, estimator = None, 0.0, 0, None
         if cfg.method == "dor":
             estimator = Estimator(pipe_cfg)
