@@ -1,10 +1,12 @@
 """Worker processes for the per-candidate pose searches of a frame (and the embedding of its
 proposal crops when the visual backend is process-safe, :mod:`zeropose.pipeline.embed_task`).
 
-Registration is many small numpy steps that hold the GIL (two threads ran it 0.55-0.81x as
-fast as one), so candidates are searched in parallel in worker *processes*. Workers are
-started with the ``spawn`` method (safe in a multi-threaded server: nothing is forked) and
-kept warm; each task carries its own data (about 2 MB per candidate), and the result is
+Registration is many small numpy steps and numba kernels, all holding the GIL (before the
+kernels, two threads ran it 0.55-0.81x as fast as one), so candidates are searched in parallel
+in worker *processes*. Workers are started with the ``spawn`` method (safe in a multi-threaded
+server: nothing is forked), load the compiled kernels from numba's disk cache at start and are
+kept warm; each task carries its own data (about 2 MB per candidate: 56 MB pickled for the 27
+searches of a 3-object YCB-V frame, ~30 ms to dump, as long again to load), and the result is
 the same bits as in-process (:func:`zeropose.pipeline.search.search_pose` is pure).
 
 As with any ``spawn`` pool, a script that makes one must guard its entry point with
