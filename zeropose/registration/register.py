@@ -282,14 +282,13 @@ def register(
             usable = [c for c in candidates if c.num_fine >= 3]
             tgt = np.concatenate([c.fine_points for c in usable]).astype(np.float64)
             nrm = np.concatenate([c.fine_normals for c in usable]).astype(np.float64)
-            icp_grid = NeighbourGrid(tgt, fit_cut)
         else:
             tgt = candidates[best].fine_points.astype(np.float64)
             nrm = candidates[best].fine_normals.astype(np.float64)
-            icp_grid = NeighbourGrid(tgt, fit_cut)
+        # icp builds the target's grid itself (cell: the cut), for either target
         res = icp(scene_fine, tgt, model_from_scene, [fit_cut] * config.icp_max_iterations,
                   target_normals=nrm if config.icp_method == "point_to_plane" else None,
-                  target_grid=icp_grid, tolerance=config.icp_tolerance)
+                  tolerance=config.icp_tolerance)
         model_from_scene = res.target_from_source
     d = nearest_distances(scene_fine @ model_from_scene[:3, :3].T + model_from_scene[:3, 3], tree)
     cam_from_model = invert_transform(model_from_scene)
