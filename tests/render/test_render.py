@@ -104,6 +104,24 @@ def test_crop_square_centres_and_resizes(rng):
     assert (c.rgb[~c.mask] == 0).all()
 
 
+@pytest.mark.parametrize("background", [0, 7])
+def test_crop_sets_off_mask_pixels_to_the_background(rng, background):
+    """Both ways of blanking (a multiply for 0, an index otherwise) keep the resized pixels on
+    the mask and put ``background`` everywhere else."""
+    import cv2
+
+    rgb = rng.integers(1, 255, (120, 160, 3), dtype=np.uint8)
+    mask = np.zeros((120, 160), bool)
+    mask[20:90, 40:80] = rng.random((70, 40)) < 0.8
+    c = crop_square(rgb, mask, 64, background=background)
+    x0, y0, side = (int(v) for v in c.window)
+    win = rgb[y0 : y0 + side, x0 : x0 + side]  # inside the image here: no padding
+    assert win.shape[:2] == (side, side)
+    resized = cv2.resize(win, (64, 64), interpolation=cv2.INTER_AREA if side > 64 else cv2.INTER_LINEAR)
+    assert np.array_equal(c.rgb[c.mask], resized[c.mask])
+    assert (c.rgb[~c.mask] == background).all() and (~c.mask).any()
+
+
 def test_crop_near_border_pads():
     rgb = np.full((100, 100, 3), 200, np.uint8)
     mask = np.zeros((100, 100), bool)

@@ -87,5 +87,9 @@ def _crop_box(rgb: np.ndarray, box: np.ndarray, bx0: int, by0: int, size: int, m
     interp = cv2.INTER_AREA if side_i > size else cv2.INTER_LINEAR
     out_rgb = cv2.resize(win_rgb, (size, size), interpolation=interp)
     out_mask = cv2.resize(win_mask.astype(np.uint8), (size, size), interpolation=cv2.INTER_NEAREST).astype(bool)
-    out_rgb[~out_mask] = background
+    # off-mask pixels to the background (a multiply for 0: several times cheaper than a boolean index)
+    if background == 0:
+        np.multiply(out_rgb, out_mask[..., None], out=out_rgb, casting="unsafe")
+    else:
+        out_rgb[~out_mask] = background
     return Crop(out_rgb, out_mask, (float(x0), float(y0), float(side_i)))
