@@ -53,3 +53,45 @@ def test_posed_model_of_another_pose_is_refused():
         depth_fit(T2, pts, depth, K, 5.0, posed=posed)
     with pytest.raises(ValueError, match="points"):
         depth_fit(T, pts[:10], depth, K, 5.0, posed=posed)
+
+
+def _two_tone_sphere(seed: int, shading: bool):
+    """The sphere scene with a model coloured red on its x > 0 half and green elsewhere, and
+    the image it would give (each pixel the colour of the model point it sees, optionally
+    shaded by a light from the camera: brightness ~ cos of the surface normal's angle)."""
+    pts, T, depth = _sphere_scene(seed)
+    red, green = np.array([200, 40, 30], np.float64), np.array([40, 180, 50], np.float64)
+    colours = np.where(pts[:, :1] > 0, red, green).astype(np.uint8)
+    H, W = depth.shape
+    vv, uu = np.mgrid[0:H, 0:W]
+    cam = np.stack([(uu - K[0, 2]) / K[0, 0] * depth, (vv - K[1, 2]) / K[1, 1] * depth, depth], axis=-1)
+    model = (cam - T[:3, 3]) @ T[:3, :3]  # camera -> model frame (R^T (p - t))
+    rgb = np.where(model[..., :1] > 0, red, green)
+    if shading:
+        normal_z = np.abs(model @ T[:3, :3].T / 50.0)[..., 2]  # |n . view axis|: the camera's light
+        rgb = rgb * (0.25 + 0.75 * normal_z[..., None])
+    rgb[depth <= 0] = 0
+    return pts, T, depth, colours, rgb.astype(np.uint8)
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_colour_agreement_ignores_shading_and_sees_the_wrong_side(seed):
+    """Chromaticity: the true pose agrees as well shaded as unshaded (brightness does not count),
+    and the pose turned to put the other colour in view disagrees."""
+    from zeropose.pipeline.verify import flips_about_center
+
+    pts, T, depth, colours, flat = _two_tone_sphere(seed, shading=False)
+    *_, shaded = _two_tone_sphere(seed, shading=True)
+    a_flat = colour_agreement(T, pts, colours, flat, depth, K, 5.0)
+    a_shaded = colour_agreement(T, pts, colours, shaded, depth, K, 5.0)
+    assert a_flat > 0.95 and a_shaded > 0.95
+    assert abs(a_flat - a_shaded) < 0.05
+    # a sphere turned 180 degrees about z fits the depth as well, with red and green swapped
+    turned = T @ flips_about_center(np.zeros(3))[2]
+    assert colour_agreement(turned, pts, colours, shaded, depth, K, 5.0) < -0.9
+
+
+def test_colour_agreement_of_flat_colours_is_zero():
+    pts, T, depth, colours, rgb = _two_tone_sphere(3, shading=True)
+    grey = np.full_like(colours, 128)
+    assert colour_agreement(T, pts, grey, rgb, depth, K, 5.0) == 0.0

@@ -43,14 +43,28 @@ def flips_about_center(center: np.ndarray) -> list[np.ndarray]:
     return out
 
 
+_DARK = 30.0  # added to r + g + b before dividing: the chromaticity of dark pixels is mostly noise
+
+
+def chromaticity(colours: np.ndarray) -> np.ndarray:
+    """(N, 3) float64 ``rgb / (r + g + b + 30)`` of colours (N, 3) in 0..255: the colour without
+    how brightly it is lit (the +30 damps dark pixels, whose ratios are noise)."""
+    c = np.asarray(colours, dtype=np.float64)
+    return c / (c.sum(axis=1, keepdims=True) + _DARK)
+
+
 def colour_agreement(
     cam_from_model: np.ndarray, model_points: np.ndarray, model_colors: np.ndarray, rgb: np.ndarray, depth_mm: np.ndarray,
     K: np.ndarray, tol_mm: float, *, posed: PosedModel | None = None,
 ) -> float:
-    """Correlation (-1..1) of model colours (N, 3) uint8 and observed colours at the visible,
-    depth-agreeing points, per channel after removing each side's mean (robust to lighting
-    gain and offset); 0 when fewer than 20 points can be compared or colours are flat.
-    ``posed``: this pose already made by :func:`~zeropose.pipeline.fit.pose_model`."""
+    """Correlation (-1..1) of the :func:`chromaticity` of model colours (N, 3) uint8 and of the
+    observed colours at the visible, depth-agreeing points, after removing each side's mean; 0
+    when fewer than 20 points can be compared or the model's colours there are flat.
+    Chromaticity, not raw colour: an observed surface is shaded (brighter facing the light),
+    its texture colours are not, and on bop_synth the shading swamped the raw correlation (0.36
+    on average at the true pose of the textured bottle) and picked the wrong side of textured
+    near-symmetric parts. ``posed``: this pose already made by
+    :func:`~zeropose.pipeline.fit.pose_model`."""
     check_shape("model_colors", model_colors, (len(model_points), 3))
     H, W = depth_mm.shape
     pm = posed if posed is not None else pose_model(cam_from_model, model_points, (W, H), K, tol_mm)
@@ -62,12 +76,15 @@ def colour_agreement(
     ok = (z_obs > 0) & (np.abs(z_obs - pts[vis, 2]) <= tol_mm)
     if ok.sum() < 20:
         return 0.0
-    obs = rgb[v[ok], u[ok]].astype(np.float64)
-    mod = model_colors[vis][ok].astype(np.float64)
+    mod_rgb = model_colors[vis][ok].astype(np.float64)
+    if np.sqrt(((mod_rgb - mod_rgb.mean(axis=0)) ** 2).mean()) < 4.0:
+        return 0.0  # flat colours there: nothing to compare
+    obs = chromaticity(rgb[v[ok], u[ok]])
+    mod = chromaticity(mod_rgb)
     obs -= obs.mean(axis=0)
     mod -= mod.mean(axis=0)
     den = np.sqrt((obs**2).sum() * (mod**2).sum())
-    if den < 1e-6 or np.sqrt((mod**2).mean()) < 4.0:
+    if den < 1e-12:
         return 0.0
     return float((obs * mod).sum() / den)
 
