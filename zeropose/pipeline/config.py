@@ -32,7 +32,10 @@ class PipelineConfig:
       development set's grey-CAD misses, 17 were cracker-box instances given to the larger,
       box-like grey basket, which no size test can refuse). Margin 0.05 -> 0.08 (session 8,
       registration seeds 0 / 1 / 2): AR mean 0.662 -> 0.693 / 0.659 -> 0.672, higher on every
-      seed of both sets (0.03: 0.653 / 0.660).
+      seed of both sets (0.03: 0.653 / 0.660). 0.08 -> 0.12 (session 9, with the chromaticity
+      colour check): 0.701 -> 0.707 / 0.687 -> 0.691, higher on every seed of both sets (as
+      before it: 0.693 -> 0.698 / 0.672 -> 0.678; 0.10 then: 0.697 / 0.671), for 2-5% more pose
+      searches on the YCB-V frames.
     nms_iou: mask NMS threshold (the paper: 0.25). suppress_parts: beyond the paper, a proposal
       lying more than this fraction inside a better-scored one is dropped as a part (1 = off).
     nms_stage: "discovery" (the paper: NMS on the association score) or "revised" (after
@@ -82,7 +85,12 @@ class PipelineConfig:
       more false leads through (39 instances over five frames vs 25, all false either way).
     verify_flips: beyond the paper, also try the pose turned 180 degrees about each model axis
       (ICP-refined) and keep whichever explains depth (+ ``colour_weight`` x colour) best;
-      ``verify_points`` scene points (a seeded subsample) are used by that ICP.
+      ``verify_points`` scene points (a seeded subsample) are used by that ICP. Colour is the
+      correlation of model and observed *chromaticity* (:func:`~zeropose.pipeline.verify.colour_agreement`;
+      raw RGB before session 9): bop_synth AR over registration seeds 0-2, development 0.693 ->
+      0.701, held-out 0.672 -> 0.687, higher on every seed (the textured bottle and basket were
+      being turned to their wrong side). colour_weight 1.0 with raw RGB had lowered AR (seed 0:
+      0.712 -> 0.701 / 0.675 -> 0.669).
     """
 
     visual_backend: str = "handcrafted"
@@ -103,7 +111,7 @@ class PipelineConfig:
     gate_tolerance: float = 0.25
     gate_width: bool = True
     id_alternatives: int = 1
-    id_margin: float = 0.08
+    id_margin: float = 0.12
     viewpoint_filtering: bool = True
     orientation_prior: bool = True
     good_chamfer_voxels: float = 1.0
