@@ -95,3 +95,15 @@ def test_colour_agreement_of_flat_colours_is_zero():
     pts, T, depth, colours, rgb = _two_tone_sphere(3, shading=True)
     grey = np.full_like(colours, 128)
     assert colour_agreement(T, pts, grey, rgb, depth, K, 5.0) == 0.0
+
+
+def test_chromaticity_ignores_brightness_and_checks_shape():
+    from zeropose.pipeline.verify import chromaticity
+
+    c = np.array([[200, 100, 50], [100, 50, 25]], np.uint8)
+    ch = chromaticity(c)
+    # the same hue at half the brightness: the same ratios up to the dark damping (+30)
+    assert np.allclose(ch[0] * (350 + 30) / 350, ch[1] * (175 + 30) / 175)
+    assert np.all(chromaticity(np.zeros((1, 3), np.uint8)) == 0.0)
+    with pytest.raises(ValueError, match=r"colours must have shape \(N, 3\), got \(3,\)"):
+        chromaticity(np.array([1, 2, 3]))

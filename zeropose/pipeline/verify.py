@@ -49,7 +49,7 @@ _DARK = 30.0  # added to r + g + b before dividing: the chromaticity of dark pix
 def chromaticity(colours: np.ndarray) -> np.ndarray:
     """(N, 3) float64 ``rgb / (r + g + b + 30)`` of colours (N, 3) in 0..255: the colour without
     how brightly it is lit (the +30 damps dark pixels, whose ratios are noise)."""
-    c = np.asarray(colours, dtype=np.float64)
+    c = check_shape("colours", colours, (None, 3)).astype(np.float64)
     return c / (c.sum(axis=1, keepdims=True) + _DARK)
 
 
