@@ -32,11 +32,6 @@ STAGES = ("not proposed", "under threshold", "claimed by another", "no id (gate 
           "rejected", "lost after reg.", "pose wrong", "pose coarse", "pose good")
 
 
-def _iou(a: np.ndarray, b: np.ndarray) -> float:
-    inter = np.logical_and(a, b).sum()
-    return float(inter / max(1, np.logical_or(a, b).sum()))
-
-
 def _mssd_frac(cam_from_model: np.ndarray, g, ctx) -> float:
     """MSSD / diameter of a pose (4, 4) against GT instance ``g`` (the dataset's symmetries)."""
     from zeropose.bop.errors import mssd
@@ -47,16 +42,12 @@ def _mssd_frac(cam_from_model: np.ndarray, g, ctx) -> float:
 
 def _flip_error(cam_from_model: np.ndarray, g, ctx) -> float:
     """The smallest MSSD / diameter of the pose turned 180 degrees about a model axis through
-    the bounding-box centre (x, y or z): small when a wrong pose is a flip of a good one."""
-    e = ctx.info[g.obj_id]["entry"]
-    c = np.array([e[f"min_{a}"] + 0.5 * e[f"size_{a}"] for a in "xyz"])
-    best = np.inf
-    for axis in range(3):
-        F = np.eye(4)
-        F[:3, :3] = np.diag([1.0 if a == axis else -1.0 for a in range(3)])
-        F[:3, 3] = c - F[:3, :3] @ c
-        best = min(best, _mssd_frac(cam_from_model @ F, g, ctx))
-    return best
+    the bounding-box centre (the turns verification tries): small when a wrong pose is a flip
+    of a good one."""
+    from zeropose.pipeline.verify import flips_about_center
+
+    turns = flips_about_center(ctx.models[g.obj_id].info.center)
+    return min(_mssd_frac(cam_from_model @ F, g, ctx) for F in turns)
 
 
 def _traced_estimator(config):
@@ -114,6 +105,7 @@ def funnel(dataset: Path, grey: bool, seed: int, cache: Path) -> tuple[Counter, 
     from zeropose.bop.eval_types import EvalConfig
     from zeropose.bop.evaluate import registration_config_for
     from zeropose.bop.template_cache import onboard_all
+    from zeropose.discovery.nms import mask_iou
     from zeropose.onboarding import OnboardingConfig
     from zeropose.pipeline import PipelineConfig
     from zeropose.render import Renderer
@@ -137,12 +129,13 @@ def funnel(dataset: Path, grey: bool, seed: int, cache: Path) -> tuple[Counter, 
         frame = load_frame(ctx.split_dir, key, ctx.cams, objs)
         res = est.estimate(frame, [sets[o] for o in sorted(objs)])
         tr = est.trace
+        props = np.stack(tr["proposals"]) if tr["proposals"] else None
         for k, g in enumerate(ctx.gts[key].instances):
             if g.obj_id not in objs or g.visib_fract < 0.1:
                 continue
             oid = str(g.obj_id)
             gm = ds.load_mask(ds.mask_visib_path(ctx.split_dir, s, i, k))
-            cover = [j for j, m in enumerate(tr["proposals"]) if _iou(m, gm) >= 0.5]
+            cover = np.flatnonzero(mask_iou(props, gm[None])[:, 0] >= 0.5).tolist() if props is not None else []
             stage = "not proposed"
             if cover:
                 n = tr["ids"].index(oid)
@@ -158,7 +151,7 @@ def funnel(dataset: Path, grey: bool, seed: int, cache: Path) -> tuple[Counter, 
             errs = [(_mssd_frac(inst.pose.cam_from_model, g, ctx), inst) for inst in res.instances
                     if inst.object_id == oid and inst.pose is not None]
             good = [e for e, _ in errs if e < 0.1]
-            near = [(e, inst) for e, inst in errs if _iou(inst.mask, gm) >= 0.5]
+            near = [(e, inst) for e, inst in errs if mask_iou(inst.mask[None], gm[None])[0, 0] >= 0.5]
             if good:
                 stage = "pose good"
             elif near:

@@ -89,8 +89,8 @@ class PipelineConfig:
       correlation of model and observed *chromaticity* (:func:`~zeropose.pipeline.verify.colour_agreement`;
       raw RGB before session 9): bop_synth AR over registration seeds 0-2, development 0.693 ->
       0.701, held-out 0.672 -> 0.687, higher on every seed (the textured bottle had been turned to
-      its wrong side: 2 / 5 such instances of seed 0 -> 0, benchmarks/funnel.py). colour_weight 1.0 with raw RGB had lowered AR (seed 0:
-      0.712 -> 0.701 / 0.675 -> 0.669).
+      its wrong side: 2 / 5 such instances of seed 0 -> 0, benchmarks/funnel.py). colour_weight
+      1.0 with raw RGB had lowered AR (seed 0: 0.712 -> 0.701 / 0.675 -> 0.669).
     """
 
     visual_backend: str = "handcrafted"
