@@ -300,3 +300,62 @@ def test_a_close_runner_up_id_is_registered_and_the_id_that_fits_is_kept(world):
     assert [i.object_id for i in found[1]] == [oid]
     pose = found[1][0].pose
     assert np.linalg.norm(pose.t - T[:3, 3]) < 5.0 and rotation_angle_deg(pose.R, T[:3, :3]) < 5.0
+
+
+def test_an_instance_that_explains_part_of_its_mask_releases_what_it_suppressed(world):
+    """A proposal spans an A and a B instance and looks exactly like B (its image vector is B's
+    first template's); the single-instance proposals look less sure (every template cosine
+    x 0.78, same ranking). The spanning one ranks first, suppresses both (NMS, parts) and is
+    registered as B, explaining only B's part of its mask. Without release A is lost; with
+    ``release_coverage`` above that coverage A's proposal is registered too (B's lies inside
+    the posed B: it is not): A at its true pose, B once. (No 3D gate: these two instances lie further apart than B's
+    diameter, which the gate would refuse on its own.)"""
+    from zeropose.visual import create_visual_backend
+    from zeropose.visual.base import VisualEmbeddings
+
+    sets, scene, truth, K = world
+    a_mask, b_mask = scene.instance == 5, scene.instance == 3  # A at (150, 60), B at (120, -90)
+    T_a = truth[4][1]
+    b_set = next(ts for ts in sets if ts.object_id == "B")
+    span = np.concatenate([ts.image_emb for ts in sets]).astype(np.float64)
+    visual = create_visual_backend("handcrafted")
+    rng = np.random.default_rng(0)
+
+    def less_sure(v, c=0.78):
+        """v (C,) unit -> a unit vector whose cosine with every template is c x v's."""
+        q, _ = np.linalg.qr(np.concatenate([span, v[None]]).T)
+        u = rng.standard_normal(len(v))
+        u -= q @ (q.T @ u)
+        return (c * v + np.sqrt(1 - c * c) * u / np.linalg.norm(u)).astype(np.float32)
+
+    class SpanLooksLikeB:
+        name, version, crop_size = visual.name, visual.version, visual.crop_size
+
+        def embed(self, crops, masks):  # crops in proposal order: the spanning one first
+            own = visual.embed(crops, masks)
+            image = np.stack([b_set.image_emb[0]] + [less_sure(v.astype(np.float64)) for v in own.image[1:]])
+            return VisualEmbeddings(image, own.patches, own.patch_valid)
+
+    class Counted(Estimator):
+        registered: list
+
+        def _register(self, frame, c, *args, **kwargs):
+            self.registered.append(c.proposal_index)
+            return super()._register(frame, c, *args, **kwargs)
+
+    frame = Frame.create(scene.rgb, scene.depth, K, 1.0)
+    on = PipelineConfig().release_coverage  # the default
+    found, registered = {}, {}
+    for release in (0.0, on):
+        est = Counted(PipelineConfig(release_coverage=release, gate_3d=False), visual=SpanLooksLikeB(),
+                      proposals=_Proposals([a_mask | b_mask, b_mask, a_mask]))
+        est.registered = []
+        found[release] = est.estimate(frame, sets).instances
+        registered[release] = sorted(set(est.registered))
+    # B's own proposal lies inside the posed B silhouette: a part of the object found, not released
+    assert registered == {0.0: [0], on: [0, 2]}
+    assert [(i.object_id, int(i.mask.sum())) for i in found[0.0]] == [("B", int((a_mask | b_mask).sum()))]
+    assert found[0.0][0].pose.mask_coverage < on
+    assert sorted(i.object_id for i in found[on]) == ["A", "B"]
+    pose = next(i for i in found[on] if i.object_id == "A").pose
+    assert np.linalg.norm(pose.t - T_a[:3, 3]) < 5.0 and rotation_angle_deg(pose.R, T_a[:3, :3]) < 5.0

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from zeropose.geometry import random_rotation
-from zeropose.pipeline.fit import depth_fit, pose_model, silhouette_support
+from zeropose.pipeline.fit import depth_fit, model_silhouette, pose_model, silhouette_support
 from zeropose.pipeline.verify import colour_agreement
 
 K = np.array([[600.0, 0, 320], [0, 600.0, 240], [0, 0, 1]])
@@ -107,3 +107,19 @@ def test_chromaticity_ignores_brightness_and_checks_shape():
     assert np.all(chromaticity(np.zeros((1, 3), np.uint8)) == 0.0)
     with pytest.raises(ValueError, match=r"colours must have shape \(N, 3\), got \(3,\)"):
         chromaticity(np.array([1, 2, 3]))
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_model_silhouette_is_the_posed_outline_silhouette_support_judges(seed):
+    pts, T, depth = _sphere_scene(seed)
+    posed = pose_model(T, pts, (640, 480), K, 5.0)
+    sil = model_silhouette(posed, (640, 480))
+    truth = depth > 0
+    assert sil.shape == (480, 640) and sil.dtype == bool
+    assert (sil & truth).sum() / (sil | truth).sum() > 0.95  # the sphere's disc
+    half = truth & (np.arange(640)[None, :] < np.flatnonzero(truth.any(axis=0)).mean())  # its left half
+    m = half | np.roll(truth, 200, axis=1)  # and a disc beside it
+    _, coverage = silhouette_support(T, pts, depth, K, 5.0, mask=m, posed=posed)
+    assert coverage == pytest.approx((m & sil).sum() / m.sum())
+    with pytest.raises(ValueError, match="larger image than size"):
+        model_silhouette(posed, (320, 240))

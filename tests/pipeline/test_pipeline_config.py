@@ -13,6 +13,7 @@ from zeropose.pipeline import PipelineConfig
     ("id_margin", float("nan"), "id_margin must be >= 0, got nan"),
     ("grey_cad_colour", "grey", "grey_cad_colour must be 'ignore' or 'match'"),
     ("min_quality", 1.5, r"min_quality must be in \[0, 1\], got 1.5"),
+    ("release_coverage", -0.1, r"release_coverage must be in \[0, 1\], got -0.1"),
 ])
 def test_bad_values_name_the_field(field, value, message):
     with pytest.raises(ValueError, match=message):

@@ -15,13 +15,13 @@ from zeropose.discovery.association import associate, frame_baseline
 from zeropose.discovery.base import Proposal
 from zeropose.discovery.containment import suppress_contained
 from zeropose.discovery.gate import ProposalExtent, max_silhouette_width
-from zeropose.discovery.nms import mask_nms
+from zeropose.discovery.nms import mask_iou, mask_nms
 from zeropose.geometry.camera import backproject
 from zeropose.orientation.patch_matching import PatchIndex, indexed_patch_scores, top_k
 from zeropose.orientation.scoring import revise_score, visibility_estimate
 from zeropose.pipeline.config import PipelineConfig
 from zeropose.pipeline.embed_task import EmbedTask, concat_embeddings, embed_masks, run_embed_task
-from zeropose.pipeline.fit import depth_fit, pose_model, silhouette_support
+from zeropose.pipeline.fit import depth_fit, model_silhouette, pose_model, silhouette_support
 from zeropose.pipeline.verify import verify_pose
 from zeropose.pipeline.frame import Frame
 from zeropose.pipeline.results import FrameResult, Instance, PoseEstimate, StageTimings
@@ -338,6 +338,7 @@ class Estimator:
         # Orientation
         t1 = time.perf_counter()
         oriented = []
+        suppressed = None  # (kept, suppressed) representatives and all ids by proposal (release_coverage)
         if cands:
             if masks is None and emb is not None:
                 emb_idx = [c.proposal_index for c in cands]
@@ -374,49 +375,24 @@ class Estimator:
             for o in oriented:
                 groups.setdefault(o[0].proposal_index, []).append(o)
             reps = [max(g, key=lambda o: o[4]) for g in groups.values()]
-            reps = self._suppress(reps, [o[0].mask for o in reps], np.array([o[4] for o in reps]), cfg)
-            oriented = [o for r in reps for o in groups[r[0].proposal_index]]
+            kept = self._suppress(reps, [o[0].mask for o in reps], np.array([o[4] for o in reps]), cfg)
+            if cfg.release_coverage > 0:
+                suppressed = (kept, [r for r in reps if not any(r is k for k in kept)], groups)
+            oriented = [o for r in kept for o in groups[r[0].proposal_index]]
         oriented.sort(key=lambda o: -o[4])
         oriented = [o for o in oriented if o[4] >= cfg.min_score][: cfg.max_instances]
         t_orient = time.perf_counter() - t1
 
         # Registration
         t2 = time.perf_counter()
-        instances = []
-        sources: list[int] = []  # the proposal each instance came from
-        misses: dict[int, int] = {}
-        tasks: list[Any] = [None] * len(oriented)
-        searched: Iterator[Any] = itertools.repeat(None)  # in-process: each search runs in _register
-        parallel = self._workers is not None and cfg.viewpoint_filtering and len(oriented) > 1
-        if parallel:
-            # every search goes to the workers at once and each pose is verified here as soon as
-            # its search is back (searches the miss rule below skips are computed and dropped:
-            # the instances are the same bits as in-process)
-            tasks = [self._search_task(frame, o[0], sets[o[0].object_pos], o[1], cfg) for o in oriented]
-            searched = self._workers.imap(search_pose, tasks)
-        try:
-            for n, (c, k_idx, sp_best, vis, score, disc_score) in enumerate(oriented):
-                found = next(searched)
-                if misses.get(c.object_pos, 0) >= cfg.max_misses_per_object:
-                    continue
-                ts = sets[c.object_pos]
-                pose = self._register(frame, c, ts, k_idx, cfg, tasks[n], found)
-                rejected = pose is None or pose.quality < cfg.min_quality or pose.depth_fit < cfg.min_depth_fit
-                if rejected and masks is None:  # given masks are objects by the caller's word: keep them
-                    misses[c.object_pos] = misses.get(c.object_pos, 0) + 1
-                    continue
-                misses[c.object_pos] = 0
-                quality = pose.quality if pose is not None else 0.0
-                final = score * (1.0 - cfg.quality_weight + cfg.quality_weight * quality)
-                x0, y0, x1, y1 = mask_bounds(c.mask)
-                bbox = (x0, y0, x1 - x0, y1 - y0)
-                instances.append(
-                    Instance(ts.object_id, final, c.mask, bbox, pose, discovery_score=disc_score, patch_score=sp_best, visibility=vis)
-                )
-                sources.append(c.proposal_index if masks is None else -1 - n)
-        finally:
-            if parallel:  # drop the workers' searches not started (an exception ended the loop)
-                searched.close()
+        rejected: set[int] = set()
+        found = self._register_all(frame, oriented, sets, cfg, given=masks is not None, rejected=rejected)
+        if suppressed is not None:
+            released = self._released(frame, found, rejected, suppressed, {ts.object_id: ts for ts in sets}, cfg)
+            if released:
+                found += self._register_all(frame, released, sets, cfg, given=False)
+        instances = [inst for inst, _ in found]
+        sources = [src for _, src in found]
         if cfg.id_alternatives > 0:  # one id per proposal: the best final score (registered fit included)
             top: dict[int, int] = {}
             for j, src in enumerate(sources):
@@ -431,6 +407,92 @@ class Estimator:
             proposals=timing.get("proposals", 0.0), embedding=timing.get("embedding", 0.0),
         )
         return FrameResult(tuple(instances), timings, self.backends, n_props)
+
+    def _register_all(self, frame: Frame, oriented: list, sets: Sequence[Any], cfg: PipelineConfig,
+                      *, given: bool, rejected: set[int] | None = None) -> list[tuple[Instance, int]]:
+        """Register and verify the oriented candidates, best first: (instance, source proposal;
+        -1 - n for the n-th given mask) of each one kept. ``given``: the masks are the caller's
+        (none is rejected). ``rejected``: gets the proposals registered and rejected."""
+        out: list[tuple[Instance, int]] = []
+        misses: dict[int, int] = {}  # each object's rejections in a row
+        tasks: list[Any] = [None] * len(oriented)
+        searched: Iterator[Any] = itertools.repeat(None)  # in-process: each search runs in _register
+        parallel = self._workers is not None and cfg.viewpoint_filtering and len(oriented) > 1
+        if parallel:
+            # every search goes to the workers at once and each pose is verified here as soon as
+            # its search is back (searches the miss rule below skips are computed and dropped:
+            # the instances are the same bits as in-process)
+            tasks = [self._search_task(frame, o[0], sets[o[0].object_pos], o[1], cfg) for o in oriented]
+            searched = self._workers.imap(search_pose, tasks)
+        try:
+            for n, (c, k_idx, sp_best, vis, score, disc_score) in enumerate(oriented):
+                result = next(searched)
+                if misses.get(c.object_pos, 0) >= cfg.max_misses_per_object:
+                    continue
+                ts = sets[c.object_pos]
+                pose = self._register(frame, c, ts, k_idx, cfg, tasks[n], result)
+                bad = pose is None or pose.quality < cfg.min_quality or pose.depth_fit < cfg.min_depth_fit
+                if bad and not given:  # given masks are objects by the caller's word: keep them
+                    misses[c.object_pos] = misses.get(c.object_pos, 0) + 1
+                    if rejected is not None:
+                        rejected.add(c.proposal_index)
+                    continue
+                misses[c.object_pos] = 0
+                quality = pose.quality if pose is not None else 0.0
+                final = score * (1.0 - cfg.quality_weight + cfg.quality_weight * quality)
+                x0, y0, x1, y1 = mask_bounds(c.mask)
+                bbox = (x0, y0, x1 - x0, y1 - y0)
+                inst = Instance(ts.object_id, final, c.mask, bbox, pose, discovery_score=disc_score, patch_score=sp_best,
+                                visibility=vis)
+                out.append((inst, -1 - n if given else c.proposal_index))
+        finally:
+            if parallel:  # drop the workers' searches not started (an exception ended the loop)
+                searched.close()
+        return out
+
+    def _released(self, frame: Frame, found: list[tuple[Instance, int]], rejected: set[int], suppressed: tuple,
+                  by_id: dict, cfg: PipelineConfig) -> list:
+        """The suppressed candidates to register after all. A proposal whose pose covers less
+        than ``release_coverage`` of its mask may span two objects, so the proposals it
+        suppressed go on, except those lying more than ``suppress_parts`` inside its posed
+        silhouette (parts of the object found); one whose every id was rejected explains none
+        of its mask: all of them go on. Suppressed among themselves, best first."""
+        partial: dict[int, Instance | None] = {}
+        for inst, src in found:  # of a proposal's ids, the best-scored partial one
+            if inst.pose is not None and inst.pose.mask_coverage < cfg.release_coverage:
+                if src not in partial or inst.score > partial[src].score:
+                    partial[src] = inst
+        accepted = {src for _, src in found}
+        partial.update((src, None) for src in rejected - accepted)
+        if not partial:
+            return []
+        kept, dropped, groups = suppressed
+        held = _held_by(kept, dropped, cfg)
+        size = (frame.depth_mm.shape[1], frame.depth_mm.shape[0])
+        released = []
+        for src, inst in sorted(partial.items()):
+            if not held.get(src):
+                continue
+            sil = None
+            if inst is not None:
+                ts, pose = by_id[inst.object_id], inst.pose
+                sil = model_silhouette(pose_model(pose.cam_from_model, ts.model_points, size, frame.K, pose.depth_fit_tol_mm), size)
+            for r in held[src]:
+                m = r[0].mask
+                if sil is None or (m & sil).sum() <= cfg.suppress_parts * m.sum():
+                    released += groups[r[0].proposal_index]
+        return self._resuppress(released, cfg) if released else []
+
+    def _resuppress(self, oriented: list, cfg: PipelineConfig) -> list:
+        """Suppression among released candidates (each proposal by its best revised score; every
+        id of a proposal that stays is kept), best first, at most ``max_instances``."""
+        groups: dict[int, list] = {}
+        for o in oriented:
+            groups.setdefault(o[0].proposal_index, []).append(o)
+        reps = [max(g, key=lambda o: o[4]) for g in groups.values()]
+        reps = self._suppress(reps, [o[0].mask for o in reps], np.array([o[4] for o in reps]), cfg)
+        out = sorted((o for r in reps for o in groups[r[0].proposal_index]), key=lambda o: -o[4])
+        return [o for o in out if o[4] >= cfg.min_score][: cfg.max_instances]
 
     def _search_task(self, frame: Frame, c: _Candidate, ts: Any, k_idx: np.ndarray, cfg: PipelineConfig) -> SearchTask:
         """The candidate's pose search: its lifted points against its best templates."""
@@ -513,6 +575,28 @@ def _max_visibility(mask: np.ndarray, frame: Frame, sets: Sequence[Any]) -> floa
     silhouette of any prompted object (0 when the mask has no depth)."""
     area, depth = _mask_depth(mask, frame.depth_mm)
     return max(_template_visibility(area, depth, frame, ts, int(np.argmin(ts.mask_area))) for ts in sets)
+
+
+def _held_by(kept: list, dropped: list, cfg: PipelineConfig) -> dict[int, list]:
+    """Which kept candidate holds each suppressed one: the best-scored kept one (o[4]) whose mask
+    overlaps it past ``nms_iou`` or holds more than ``suppress_parts`` of it; proposal index ->
+    the dropped entries (orientation tuples) it holds. A dropped one held by none is left out."""
+    if not kept or not dropped:
+        return {}
+    km = np.stack([o[0].mask for o in kept])
+    dm = np.stack([o[0].mask for o in dropped])
+    iou = mask_iou(dm, km)  # (D, K)
+    area_d = dm.reshape(len(dm), -1).sum(1).astype(np.float64)[:, None]
+    area_k = km.reshape(len(km), -1).sum(1).astype(np.float64)[None, :]
+    inside = iou * (area_d + area_k) / (1.0 + iou) / np.maximum(area_d, 1.0)  # |d & k| / |d|
+    holds = (iou > cfg.nms_iou) | (inside > cfg.suppress_parts)
+    order = np.argsort([-o[4] for o in kept], kind="stable")
+    out: dict[int, list] = {}
+    for d, row in enumerate(holds):
+        hit = next((int(k) for k in order if row[k]), None)
+        if hit is not None:
+            out.setdefault(kept[hit][0].proposal_index, []).append(dropped[d])
+    return out
 
 
 def _dedup_poses(instances: list[Instance], by_id: dict, frac: float) -> list[Instance]:

@@ -112,6 +112,40 @@ def depth_fit(
     return float((agree & judged).sum() / judged.sum())
 
 
+def _silhouette(pm: PosedModel, size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, int] | None:
+    """(model depth image (H, W) float32 mm, 0 = none; silhouette (H, W) uint8; the sampling gap
+    px it was closed over) of a posed model in an image of ``size`` (W, H); None when fewer
+    than 10 points are visible."""
+    import cv2
+
+    W, H = size
+    pts, vis, uv = pm.points_cam, pm.visible, pm.pixels
+    if vis.sum() < 10:
+        return None
+    u, v, z = uv[vis, 0], uv[vis, 1], pts[vis, 2]
+    zimg = np.zeros((H, W), np.float32)
+    order = np.argsort(-z)  # nearest written last
+    zimg[v[order], u[order]] = z[order]
+    occ = (zimg > 0).astype(np.uint8)
+    span = np.ptp(np.stack([u, v], 1), axis=0) + 1
+    gap = max(1, int(np.ceil(np.sqrt(span[0] * span[1] / max(len(u), 1)))))
+    kernel = np.ones((2 * gap + 1, 2 * gap + 1), np.uint8)
+    return zimg, cv2.morphologyEx(occ, cv2.MORPH_CLOSE, kernel), gap
+
+
+def model_silhouette(posed: PosedModel, size: tuple[int, int]) -> np.ndarray:
+    """(H, W) bool: the pixels a posed model covers (made by :func:`pose_model` for an image of
+    ``size`` (W, H)): its visible points' pixels, closed over their sampling gap. All False
+    when fewer than 10 points are visible. The silhouette :func:`silhouette_support` judges."""
+    W, H = size
+    uv = posed.pixels[posed.visible]
+    if len(uv) and (uv[:, 0].max() >= W or uv[:, 1].max() >= H):
+        raise ValueError(f"posed was made for a larger image than size {(W, H)} (W, H): its pixels reach "
+                         f"{(int(uv[:, 0].max()), int(uv[:, 1].max()))}")
+    drawn = _silhouette(posed, (W, H))
+    return np.zeros((H, W), bool) if drawn is None else drawn[1].astype(bool)
+
+
 def silhouette_support(
     cam_from_model: np.ndarray,
     model_points: np.ndarray,
@@ -137,18 +171,10 @@ def silhouette_support(
     depth = check_shape("depth_mm", depth_mm, (None, None))
     H, W = depth.shape
     pm = _posed(posed, cam_from_model, model_points, depth, K, tol_mm)
-    pts, vis, uv = pm.points_cam, pm.visible, pm.pixels
-    if vis.sum() < 10:
+    drawn = _silhouette(pm, (W, H))
+    if drawn is None:
         return (0.0, 0.0) if mask is not None else 0.0
-    u, v, z = uv[vis, 0], uv[vis, 1], pts[vis, 2]
-    zimg = np.zeros((H, W), np.float32)
-    order = np.argsort(-z)  # nearest written last
-    zimg[v[order], u[order]] = z[order]
-    occ = (zimg > 0).astype(np.uint8)
-    span = np.ptp(np.stack([u, v], 1), axis=0) + 1
-    gap = max(1, int(np.ceil(np.sqrt(span[0] * span[1] / max(len(u), 1)))))
-    kernel = np.ones((2 * gap + 1, 2 * gap + 1), np.uint8)
-    sil = cv2.morphologyEx(occ, cv2.MORPH_CLOSE, kernel)
+    zimg, sil, gap = drawn
     # model depth spread over the silhouette and just beyond it (max over -z = nearest surface)
     neg = np.where(zimg > 0, -zimg, -np.float32(1e9))
     near = -cv2.dilate(neg, np.ones((2 * (gap + ring_px) + 1,) * 2, np.uint8))
