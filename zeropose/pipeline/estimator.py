@@ -371,16 +371,11 @@ class Estimator:
         if oriented and masks is None and cfg.nms_stage == "revised":
             # alternatives of one proposal share its mask: suppress proposals (by their best
             # revised score), keep every id of the ones that stay
-            groups: dict[int, list] = {}
-            for o in oriented:
-                groups.setdefault(o[0].proposal_index, []).append(o)
-            reps = [max(g, key=lambda o: o[4]) for g in groups.values()]
-            kept = self._suppress(reps, [o[0].mask for o in reps], np.array([o[4] for o in reps]), cfg)
+            kept, dropped, groups = self._suppress_by_proposal(oriented, cfg)
             if cfg.release_coverage > 0:
-                suppressed = (kept, [r for r in reps if not any(r is k for k in kept)], groups)
+                suppressed = (kept, dropped, groups)
             oriented = [o for r in kept for o in groups[r[0].proposal_index]]
-        oriented.sort(key=lambda o: -o[4])
-        oriented = [o for o in oriented if o[4] >= cfg.min_score][: cfg.max_instances]
+        oriented = _ranked(oriented, cfg)
         t_orient = time.perf_counter() - t1
 
         # Registration
@@ -483,16 +478,23 @@ class Estimator:
                     released += groups[r[0].proposal_index]
         return self._resuppress(released, cfg) if released else []
 
-    def _resuppress(self, oriented: list, cfg: PipelineConfig) -> list:
-        """Suppression among released candidates (each proposal by its best revised score; every
-        id of a proposal that stays is kept), best first, at most ``max_instances``."""
+    def _suppress_by_proposal(self, oriented: list, cfg: PipelineConfig) -> tuple[list, list, dict[int, list]]:
+        """Revised-score suppression of oriented candidates. The ids of one proposal share its
+        mask, so proposals are suppressed by their best revised score: (kept representatives,
+        suppressed representatives, every candidate by proposal index)."""
         groups: dict[int, list] = {}
         for o in oriented:
             groups.setdefault(o[0].proposal_index, []).append(o)
         reps = [max(g, key=lambda o: o[4]) for g in groups.values()]
-        reps = self._suppress(reps, [o[0].mask for o in reps], np.array([o[4] for o in reps]), cfg)
-        out = sorted((o for r in reps for o in groups[r[0].proposal_index]), key=lambda o: -o[4])
-        return [o for o in out if o[4] >= cfg.min_score][: cfg.max_instances]
+        kept = self._suppress(reps, [o[0].mask for o in reps], np.array([o[4] for o in reps]), cfg)
+        kept_ids = {id(k) for k in kept}
+        return kept, [r for r in reps if id(r) not in kept_ids], groups
+
+    def _resuppress(self, oriented: list, cfg: PipelineConfig) -> list:
+        """Suppression among released candidates (every id of a proposal that stays is kept),
+        best first (:func:`_ranked`)."""
+        kept, _, groups = self._suppress_by_proposal(oriented, cfg)
+        return _ranked([o for r in kept for o in groups[r[0].proposal_index]], cfg)
 
     def _search_task(self, frame: Frame, c: _Candidate, ts: Any, k_idx: np.ndarray, cfg: PipelineConfig) -> SearchTask:
         """The candidate's pose search: its lifted points against its best templates."""
@@ -575,6 +577,12 @@ def _max_visibility(mask: np.ndarray, frame: Frame, sets: Sequence[Any]) -> floa
     silhouette of any prompted object (0 when the mask has no depth)."""
     area, depth = _mask_depth(mask, frame.depth_mm)
     return max(_template_visibility(area, depth, frame, ts, int(np.argmin(ts.mask_area))) for ts in sets)
+
+
+def _ranked(oriented: list, cfg: PipelineConfig) -> list:
+    """Oriented candidates best first (revised score), those under ``min_score`` left out, at
+    most ``max_instances``."""
+    return [o for o in sorted(oriented, key=lambda o: -o[4]) if o[4] >= cfg.min_score][: cfg.max_instances]
 
 
 def _held_by(kept: list, dropped: list, cfg: PipelineConfig) -> dict[int, list]:
