@@ -476,7 +476,10 @@ class Estimator:
                 m = r[0].mask
                 if sil is None or (m & sil).sum() <= cfg.suppress_parts * m.sum():
                     released += groups[r[0].proposal_index]
-        return self._resuppress(released, cfg) if released else []
+        if not released:
+            return []
+        kept, _, groups = self._suppress_by_proposal(released, cfg)  # among themselves
+        return _ranked([o for r in kept for o in groups[r[0].proposal_index]], cfg)
 
     def _suppress_by_proposal(self, oriented: list, cfg: PipelineConfig) -> tuple[list, list, dict[int, list]]:
         """Revised-score suppression of oriented candidates. The ids of one proposal share its
@@ -489,12 +492,6 @@ class Estimator:
         kept = self._suppress(reps, [o[0].mask for o in reps], np.array([o[4] for o in reps]), cfg)
         kept_ids = {id(k) for k in kept}
         return kept, [r for r in reps if id(r) not in kept_ids], groups
-
-    def _resuppress(self, oriented: list, cfg: PipelineConfig) -> list:
-        """Suppression among released candidates (every id of a proposal that stays is kept),
-        best first (:func:`_ranked`)."""
-        kept, _, groups = self._suppress_by_proposal(oriented, cfg)
-        return _ranked([o for r in kept for o in groups[r[0].proposal_index]], cfg)
 
     def _search_task(self, frame: Frame, c: _Candidate, ts: Any, k_idx: np.ndarray, cfg: PipelineConfig) -> SearchTask:
         """The candidate's pose search: its lifted points against its best templates."""
