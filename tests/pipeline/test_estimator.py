@@ -308,8 +308,8 @@ def test_an_instance_that_explains_part_of_its_mask_releases_what_it_suppressed(
     x 0.78, same ranking). The spanning one ranks first, suppresses both (NMS, parts) and is
     registered as B, explaining only B's part of its mask. Without release A is lost; with
     ``release_coverage`` above that coverage A's proposal is registered too (B's lies inside
-    the posed B: it is not): A at its true pose, B once. (No 3D gate: these two instances lie further apart than B's
-    diameter, which the gate would refuse on its own.)"""
+    the posed B: it is not): A at its true pose, B once. (No 3D gate: these two instances lie
+    further apart than B's diameter, which the gate would refuse on its own.)"""
     from zeropose.visual import create_visual_backend
     from zeropose.visual.base import VisualEmbeddings
 

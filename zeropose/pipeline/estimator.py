@@ -380,10 +380,11 @@ class Estimator:
 
         # Registration
         t2 = time.perf_counter()
+        by_id = {ts.object_id: ts for ts in sets}
         rejected: set[int] = set()
         found = self._register_all(frame, oriented, sets, cfg, given=masks is not None, rejected=rejected)
         if suppressed is not None:
-            released = self._released(frame, found, rejected, suppressed, {ts.object_id: ts for ts in sets}, cfg)
+            released = self._released(frame, found, rejected, suppressed, by_id, cfg)
             if released:
                 found += self._register_all(frame, released, sets, cfg, given=False)
         instances = [inst for inst, _ in found]
@@ -394,7 +395,7 @@ class Estimator:
                 if src not in top or instances[j].score > instances[top[src]].score:
                     top[src] = j
             instances = [instances[j] for j in sorted(top.values())]
-        instances = _dedup_poses(instances, {ts.object_id: ts for ts in sets}, cfg.pose_nms_frac)
+        instances = _dedup_poses(instances, by_id, cfg.pose_nms_frac)
         t_reg = time.perf_counter() - t2
         total = time.perf_counter() - t_start
         timings = StageTimings(
@@ -583,9 +584,10 @@ def _ranked(oriented: list, cfg: PipelineConfig) -> list:
 
 
 def _held_by(kept: list, dropped: list, cfg: PipelineConfig) -> dict[int, list]:
-    """Which kept candidate holds each suppressed one: the best-scored kept one (o[4]) whose mask
-    overlaps it past ``nms_iou`` or holds more than ``suppress_parts`` of it; proposal index ->
-    the dropped entries (orientation tuples) it holds. A dropped one held by none is left out."""
+    """Which kept candidate holds each suppressed one: the best-scored kept one (``kept`` is best
+    first, as :meth:`Estimator._suppress` returns it) whose mask overlaps it past ``nms_iou`` or
+    holds more than ``suppress_parts`` of it; proposal index -> the dropped entries (orientation
+    tuples) it holds. A dropped one held by none is left out."""
     if not kept or not dropped:
         return {}
     km = np.stack([o[0].mask for o in kept])
@@ -595,12 +597,9 @@ def _held_by(kept: list, dropped: list, cfg: PipelineConfig) -> dict[int, list]:
     area_k = km.reshape(len(km), -1).sum(1).astype(np.float64)[None, :]
     inside = iou * (area_d + area_k) / (1.0 + iou) / np.maximum(area_d, 1.0)  # |d & k| / |d|
     holds = (iou > cfg.nms_iou) | (inside > cfg.suppress_parts)
-    order = np.argsort([-o[4] for o in kept], kind="stable")
     out: dict[int, list] = {}
-    for d, row in enumerate(holds):
-        hit = next((int(k) for k in order if row[k]), None)
-        if hit is not None:
-            out.setdefault(kept[hit][0].proposal_index, []).append(dropped[d])
+    for d in np.flatnonzero(holds.any(axis=1)):
+        out.setdefault(kept[int(holds[d].argmax())][0].proposal_index, []).append(dropped[d])
     return out
 
 
