@@ -359,3 +359,43 @@ def test_an_instance_that_explains_part_of_its_mask_releases_what_it_suppressed(
     assert sorted(i.object_id for i in found[on]) == ["A", "B"]
     pose = next(i for i in found[on] if i.object_id == "A").pose
     assert np.linalg.norm(pose.t - T_a[:3, 3]) < 5.0 and rotation_angle_deg(pose.R, T_a[:3, :3]) < 5.0
+
+
+def test_a_pose_that_explains_the_depth_poorly_is_searched_again_wider(world, monkeypatch):
+    """The patch-score ranking is turned around: the templates the estimator searches first are
+    the ten it scores worst (views from the far side). The first search ends on a pose whose
+    model is not where the depth is. With ``retry_fit`` the next ``retry_templates`` templates
+    (the truly best-ranked among them) are searched and their verified pose wins: the instance
+    at its true pose. Off, with the poor pose's fit under ``retry_min_fit`` (no object there to
+    find a better view of), or with its outline not matching the mask (``retry_outline``), the
+    poor pose stays."""
+    import zeropose.pipeline.estimator as estimator_module
+
+    sets, scene, truth, K = world
+    oid, T = truth[0]
+    true_top_k = estimator_module.top_k
+
+    def worst_first(scores, k):
+        order = true_top_k(scores, k)
+        return np.concatenate([order[-10:], order[:-10]])
+
+    monkeypatch.setattr(estimator_module, "top_k", worst_first)
+    frame = Frame.create(scene.rgb, scene.depth, K, 1.0)
+
+    def pose(**options):
+        cfg = PipelineConfig(max_candidates=10, min_quality=0.0, **options)
+        est = Estimator(cfg, proposals=_Proposals([scene.instance == 1]))
+        found = [i for i in est.estimate(frame, sets).instances if i.object_id == oid]
+        return found[0].pose
+
+    default = PipelineConfig()
+    off = pose(retry_fit=0.0)
+    # a far-side pose of this scene misses the mask's outline as well: the outline gate is off
+    # here and tested on its own below
+    on = pose(retry_outline=0.0)
+    assert default.retry_min_fit <= off.depth_fit < default.retry_fit
+    assert on.depth_fit >= default.retry_fit
+    assert np.linalg.norm(on.t - T[:3, 3]) < 5.0 and rotation_angle_deg(on.R, T[:3, :3]) < 5.0
+    for options in ({"retry_min_fit": off.depth_fit + 1e-3, "retry_outline": 0.0},
+                    {"retry_outline": min(off.silhouette_fit, off.mask_coverage) + 1e-3}):
+        assert np.array_equal(pose(**options).cam_from_model, off.cam_from_model)

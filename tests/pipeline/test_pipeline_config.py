@@ -14,6 +14,10 @@ from zeropose.pipeline import PipelineConfig
     ("grey_cad_colour", "grey", "grey_cad_colour must be 'ignore' or 'match'"),
     ("min_quality", 1.5, r"min_quality must be in \[0, 1\], got 1.5"),
     ("release_coverage", -0.1, r"release_coverage must be in \[0, 1\], got -0.1"),
+    ("retry_fit", 1.2, r"retry_fit must be in \[0, 1\], got 1.2"),
+    ("retry_min_fit", -0.5, r"retry_min_fit must be in \[0, 1\], got -0.5"),
+    ("retry_outline", 2.0, r"retry_outline must be in \[0, 1\], got 2.0"),
+    ("retry_templates", -1, "retry_templates must be >= 0, got -1"),
 ])
 def test_bad_values_name_the_field(field, value, message):
     with pytest.raises(ValueError, match=message):

@@ -94,6 +94,21 @@ class PipelineConfig:
       0.250 -> 0.451 / 0.328 -> 0.503; the sets as shipped (two grey objects, grey in the
       scenes too) 0.612 -> 0.605 / 0.607 -> 0.642. On real YCB-V frames with grey CAD it lets
       more false leads through (39 instances over five frames vs 25, all false either way).
+    retry_fit / retry_min_fit / retry_outline / retry_templates: beyond the paper, a verified
+      pose whose depth fit lies in [``retry_min_fit``, ``retry_fit``) while its outline matches
+      the mask (silhouette fit and mask coverage both >= ``retry_outline``) is searched again
+      against the next ``retry_templates`` templates by patch score (``top_k`` per
+      registration, every batch's pose verified); the pose with the best depth fit +
+      ``colour_weight`` x colour wins (by 0.02, as a flip must). The first search stops at a
+      Chamfer distance a wrong view meets too: the points lie on the model, the outline fits,
+      but the model is not where the depth is; on bop_synth the true viewpoint of such poses
+      ranked 8th-40th of 42 by patch score. The fit floor and the outline keep false leads
+      (a model hardly on the depth, or not matching the mask) from paying for a wider search.
+      Session 11, bop_synth AR over registration seeds 0-2 (development / held-out): off
+      0.719 / 0.712 -> 0.734 / 0.754, higher on every seed of both sets; with no outline test
+      0.732 / 0.768 but 1.9x the registrations on the real YCB-V frames (3 objects; +17% with
+      it); with no fit floor either 0.734 / 0.767 (2.8x). Off: ``retry_fit`` 0 or
+      ``retry_templates`` 0.
     verify_flips: beyond the paper, also try the pose turned 180 degrees about each model axis
       (ICP-refined) and keep whichever explains depth (+ ``colour_weight`` x colour) best;
       ``verify_points`` scene points (a seeded subsample) are used by that ICP. Colour is the
@@ -136,6 +151,10 @@ class PipelineConfig:
     quality_weight: float = 0.5
     max_misses_per_object: int = 6
     release_coverage: float = 0.9
+    retry_fit: float = 0.8
+    retry_min_fit: float = 0.3
+    retry_outline: float = 0.9
+    retry_templates: int = 20
     verify_flips: bool = True
     colour_weight: float = 0.5
     verify_points: int = 500
@@ -154,11 +173,13 @@ class PipelineConfig:
             raise ValueError(f"grey_cad_colour must be 'ignore' or 'match', got {self.grey_cad_colour!r}")
         if self.id_ranking not in ("raw", "frame"):
             raise ValueError(f"id_ranking must be 'raw' or 'frame', got {self.id_ranking!r}")
-        for name in ("min_quality", "min_depth_fit", "release_coverage"):
+        for name in ("min_quality", "min_depth_fit", "release_coverage", "retry_fit", "retry_min_fit", "retry_outline"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if self.top_k < 1:
             raise ValueError(f"top_k must be >= 1, got {self.top_k}")
+        if self.retry_templates < 0:
+            raise ValueError(f"retry_templates must be >= 0, got {self.retry_templates}")
         if self.max_instances < 1:
             raise ValueError(f"max_instances must be >= 1, got {self.max_instances}")
         if self.id_alternatives < 0:

@@ -6,7 +6,7 @@ import itertools
 import threading
 import time
 import weakref
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any, Callable, Iterator, Sequence
 
 import numpy as np
@@ -498,40 +498,58 @@ class Estimator:
         """The candidate's pose search: its lifted points against its best templates."""
         pts = _lifted(frame, c.mask, cfg.max_scene_points, cfg.seed)
         budget = max(cfg.top_k, min(cfg.max_candidates, len(k_idx)))
-        ks = tuple(int(k) for k in k_idx[:budget])
-        rotations = np.stack([ts.cam_from_model[k][:3, :3] for k in ks]).astype(np.float64) if cfg.orientation_prior else None
-        good = cfg.good_chamfer_voxels * cfg.registration.fine_voxel * (ts.radius if cfg.registration.normalize else 1.0)
-        return SearchTask(pts, float(ts.radius), ks, tuple(ts.geometric[k] for k in ks), rotations, float(good),
-                          cfg.top_k, cfg.registration)
+        return _templates_task(pts, ts, k_idx[:budget], cfg)
 
     def _register(self, frame: Frame, c: _Candidate, ts: Any, k_idx: np.ndarray, cfg: PipelineConfig,
                   task: SearchTask | None = None, searched: SearchResult | None = None) -> PoseEstimate | None:
-        """Pose of one candidate (``searched``: its search, already run by the workers), verified."""
+        """Pose of one candidate (``searched``: its search, already run by the workers), verified;
+        one that explains the depth poorly gets a wider search (``retry_fit``)."""
         if not cfg.viewpoint_filtering:
             pts = _lifted(frame, c.mask, cfg.max_scene_points, cfg.seed)
             try:
                 res = register(pts, [self._full_model_embedding(ts, cfg)], ts.radius, cfg.registration)
             except RegistrationError:
                 return None
-            chosen = int(k_idx[0])
-        else:
-            task = task if task is not None else self._search_task(frame, c, ts, k_idx, cfg)
-            searched = searched if searched is not None else search_pose(task)
-            pts, res, chosen = task.scene_points, searched.registration, searched.template
-            if res is None:
-                return None
+            return self._verified(frame, c, ts, pts, res, int(k_idx[0]), k_idx, cfg)[0]
+        task = task if task is not None else self._search_task(frame, c, ts, k_idx, cfg)
+        searched = searched if searched is not None else search_pose(task)
+        if searched.registration is None:
+            return None
+        pose, quality = self._verified(frame, c, ts, task.scene_points, searched.registration, searched.template, k_idx, cfg)
+        wrong_view = cfg.retry_min_fit <= pose.depth_fit < cfg.retry_fit and \
+            min(pose.silhouette_fit, pose.mask_coverage) >= cfg.retry_outline
+        if not wrong_view:
+            return pose
+        # the best templates by patch score need not hold the viewpoint (a wrong view explains the
+        # points and the outline but not the depth): search the next ones, each batch verified
+        rest = k_idx[searched.tried: searched.tried + cfg.retry_templates]
+        if len(rest) == 0:
+            return pose
+        retry = replace(_templates_task(task.scene_points, ts, rest, cfg), good_chamfer_mm=-np.inf, every_batch=True)
+        for res, template in search_pose(retry).batches:
+            p, q = self._verified(frame, c, ts, task.scene_points, res, template, k_idx, cfg)
+            if q > quality + _RETRY_MARGIN:
+                pose, quality = p, q
+        return pose
+
+    def _verified(self, frame: Frame, c: _Candidate, ts: Any, pts: np.ndarray, res: Any, chosen: int, k_idx: np.ndarray,
+                  cfg: PipelineConfig) -> tuple[PoseEstimate, float]:
+        """A registration's pose (``res``, from template ``chosen``, of the points (N, 3) float32
+        mm lifted from the candidate's mask), verified: (its estimate, depth fit + colour_weight x
+        colour agreement, the figure verification ranks by)."""
         tol = max(cfg.depth_fit_tol_mm, cfg.depth_fit_tol_frac * ts.diameter)
         T = res.cam_from_model
         if cfg.verify_flips:
             inliers = pts[res.inlier_mask] if len(res.inlier_mask) == len(pts) else pts
             hyp = verify_pose(T, _subsample(inliers, cfg.verify_points, cfg.seed), ts.model_points, ts.model_colors if ts.has_colors else None,
                               ts.info.center, frame.rgb, frame.depth_mm, frame.K, tol, cfg.colour_weight)
-            T, fit, posed = hyp.cam_from_model, hyp.depth_fit, hyp.posed
+            T, fit, posed, quality = hyp.cam_from_model, hyp.depth_fit, hyp.posed, hyp.quality
         else:
             posed = pose_model(T, ts.model_points, (frame.depth_mm.shape[1], frame.depth_mm.shape[0]), frame.K, tol)
             fit = depth_fit(T, ts.model_points, frame.depth_mm, frame.K, tol, posed=posed)
+            quality = fit
         support, coverage = silhouette_support(T, ts.model_points, frame.depth_mm, frame.K, tol, mask=c.mask, posed=posed)
-        return PoseEstimate(
+        pose = PoseEstimate(
             cam_from_model=T,
             depth_fit=fit,
             silhouette_fit=support,
@@ -541,6 +559,20 @@ class Estimator:
             template_index=chosen,
             viewpoint_candidates=tuple(int(k) for k in k_idx[: cfg.top_k]),
         )
+        return pose, quality
+
+
+_RETRY_MARGIN = 0.02  # a retried pose must beat the first by this much (as a flip must, in verify_pose)
+
+
+def _templates_task(pts: np.ndarray, ts: Any, ks: np.ndarray, cfg: PipelineConfig) -> SearchTask:
+    """A pose search of points (N, 3) float32 mm against templates ``ks`` of ``ts``, ``top_k``
+    at a time, best first."""
+    ks = tuple(int(k) for k in ks)
+    rotations = np.stack([ts.cam_from_model[k][:3, :3] for k in ks]).astype(np.float64) if cfg.orientation_prior else None
+    good = cfg.good_chamfer_voxels * cfg.registration.fine_voxel * (ts.radius if cfg.registration.normalize else 1.0)
+    return SearchTask(pts, float(ts.radius), ks, tuple(ts.geometric[k] for k in ks), rotations, float(good),
+                      cfg.top_k, cfg.registration)
 
 
 def _lifted(frame: Frame, mask: np.ndarray, cap: int, seed: int) -> np.ndarray:

@@ -27,8 +27,10 @@ class SearchTask:
     patch score first (the search budget: ``top_k`` at a time). embeddings: their geometric
     embeddings; rotations: (len(templates), 3, 3) float64 cam_from_model rotations of those
     templates (orientation priors), or None for no priors. good_chamfer_mm: stop trying
-    further batches once the best Chamfer distance is at most this. batch: templates per
-    registration call (``PipelineConfig.top_k``). config: the registration config.
+    further batches once the best Chamfer distance is at most this (-inf: try them all).
+    batch: templates per registration call (``PipelineConfig.top_k``). config: the
+    registration config. every_batch: also return each batch's registration
+    (:attr:`SearchResult.batches`), for a caller that ranks them by something else.
     """
 
     scene_points: np.ndarray
@@ -39,6 +41,7 @@ class SearchTask:
     good_chamfer_mm: float
     batch: int
     config: Any  # RegistrationConfig
+    every_batch: bool = False
 
     def __post_init__(self) -> None:
         check_shape("scene_points", self.scene_points, (None, 3))
@@ -53,11 +56,16 @@ class SearchTask:
 
 @dataclass(frozen=True)
 class SearchResult:
-    """The best registration over the tried batches (None when none succeeded) and the
-    template index it came from (the first candidate template when none)."""
+    """The best registration over the tried batches (None when none succeeded), the template
+    index it came from (the first candidate template when none) and how many of the task's
+    templates were tried (the batches registered, the one that failed included). ``batches``:
+    with ``SearchTask.every_batch``, each registered batch's (registration, template), in order.
+    """
 
     registration: RegistrationResult | None
     template: int
+    tried: int = 0
+    batches: tuple[tuple[RegistrationResult, int], ...] = ()
 
 
 def _priors(points: np.ndarray, embeddings: Sequence[GeometricEmbedding], rotations: np.ndarray) -> list[np.ndarray]:
@@ -82,18 +90,22 @@ def search_pose(task: SearchTask) -> SearchResult:
     try:
         scene = prepare_scene(task.scene_points, task.radius, task.config)
     except RegistrationError:
-        return SearchResult(None, first)
-    best, chosen = None, first
+        return SearchResult(None, first, 0)
+    best, chosen, tried, batches = None, first, 0, []
     for start in range(0, len(task.templates), task.batch):
         sl = slice(start, start + task.batch)
         embs = task.embeddings[sl]
+        tried += len(embs)
         priors = _priors(task.scene_points, embs, task.rotations[sl]) if task.rotations is not None else None
         try:
             r = register(scene, list(embs), task.radius, task.config, initial_cam_from_model=priors)
         except RegistrationError:
             break
+        template = int(task.templates[sl][r.best_index])
+        if task.every_batch:
+            batches.append((r, template))
         if best is None or r.chamfer_mm < best.chamfer_mm:
-            best, chosen = r, int(task.templates[sl][r.best_index])
+            best, chosen = r, template
         if best.chamfer_mm <= task.good_chamfer_mm:
             break
-    return SearchResult(best, chosen)
+    return SearchResult(best, chosen, tried, tuple(batches))
