@@ -22,7 +22,7 @@ from zeropose.orientation.scoring import revise_score, visibility_estimate
 from zeropose.pipeline.config import PipelineConfig
 from zeropose.pipeline.embed_task import EmbedTask, concat_embeddings, embed_masks, run_embed_task
 from zeropose.pipeline.fit import depth_fit, model_silhouette, pose_model, silhouette_support
-from zeropose.pipeline.verify import verify_pose
+from zeropose.pipeline.verify import MARGIN, verify_pose
 from zeropose.pipeline.frame import Frame
 from zeropose.pipeline.results import FrameResult, Instance, PoseEstimate, StageTimings
 from zeropose.pipeline.search import SearchResult, SearchTask, search_pose
@@ -528,7 +528,7 @@ class Estimator:
         retry = replace(_templates_task(task.scene_points, ts, rest, cfg), good_chamfer_mm=-np.inf, every_batch=True)
         for res, template in search_pose(retry).batches:
             p, q = self._verified(frame, c, ts, task.scene_points, res, template, k_idx, cfg)
-            if q > quality + _RETRY_MARGIN:
+            if q > quality + MARGIN:  # as a flip must, in verify_pose
                 pose, quality = p, q
         return pose
 
@@ -560,9 +560,6 @@ class Estimator:
             viewpoint_candidates=tuple(int(k) for k in k_idx[: cfg.top_k]),
         )
         return pose, quality
-
-
-_RETRY_MARGIN = 0.02  # a retried pose must beat the first by this much (as a flip must, in verify_pose)
 
 
 def _templates_task(pts: np.ndarray, ts: Any, ks: np.ndarray, cfg: PipelineConfig) -> SearchTask:

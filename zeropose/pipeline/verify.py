@@ -43,6 +43,8 @@ def flips_about_center(center: np.ndarray) -> list[np.ndarray]:
     return out
 
 
+MARGIN = 0.02  # how much better (depth fit + colour) another pose must be to replace the one in hand
+
 _DARK = 30.0  # added to r + g + b before dividing: the chromaticity of dark pixels is mostly noise
 
 
@@ -112,7 +114,7 @@ def verify_pose(
     K: np.ndarray,
     tol_mm: float,
     colour_weight: float = 0.5,
-    margin: float = 0.02,
+    margin: float = MARGIN,
 ) -> Hypothesis:
     """The best of the pose and its three flips (each ICP-refined), by depth fit + colour."""
 
