@@ -248,6 +248,18 @@ def test_min_depth_fit_drops_the_poses_that_fit_worse(world, estimator):
         PipelineConfig(min_depth_fit=1.5)
 
 
+def test_every_instance_meets_the_quality_floor(world, estimator):
+    sets, scene, truth, K = world
+    frame = Frame.create(scene.rgb, add_depth_noise(scene.depth, np.random.default_rng(1)), K, 1.0)
+    floor = PipelineConfig().min_quality
+    every = estimator.estimate(frame, sets)
+    assert every.instances and all(i.pose is not None and i.pose.quality >= floor for i in every.instances)
+    qualities = sorted(i.pose.quality for i in every.instances)
+    strict = estimator.estimate(frame, sets, {"min_quality": qualities[len(qualities) // 2]})
+    assert 0 < len(strict.instances) < len(every.instances)
+    assert all(i.pose.quality >= qualities[len(qualities) // 2] for i in strict.instances)
+
+
 def test_width_gate_keeps_a_wide_patch_from_a_slim_object(world):
     """A flat 100 x 100 mm patch fits the diameter of A and B (~108 mm, +25 %) but is wider
     than either seen from any side (~73 mm, +25 %): with the width gate it gets no id."""

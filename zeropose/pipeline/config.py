@@ -63,7 +63,13 @@ class PipelineConfig:
     min_quality: beyond the paper, an instance whose pose quality (depth fit x silhouette fit x
       mask coverage, see :class:`PoseEstimate`) is below this is dropped (0 keeps all);
       quality_weight blends it into the final score: score x (1 - w + w x quality). min_depth_fit:
-      likewise for the depth fit alone (0 keeps all).
+      likewise for the depth fit alone (0 keeps all). min_quality 0.25 -> 0.45 (session 12;
+      bop_synth AR, seeds 0 / 1 / 2): 0.734 -> 0.741 development, 0.754 -> 0.755 held-out, grey
+      CAD 0.621 -> 0.633 / 0.650 -> 0.650, at or above on every seed of the four (seed 0,
+      development / held-out: 0.35 0.762 / 0.755, 0.55 0.761 / 0.757); a dropped pose releases
+      what its proposal suppressed (``release_coverage``) and counts as a miss
+      (``max_misses_per_object``). On the five real YCB-V frames with the (grey) cracker box and
+      can prompted, mostly false leads, the instances go 40 -> 27.
     max_misses_per_object: after this many rejected instances in a row for one object, its
       remaining (lower-scored) proposals are not registered (bounds the time per frame).
     release_coverage: beyond the paper, with ``nms_stage`` "revised": a proposal whose pose
@@ -146,7 +152,7 @@ class PipelineConfig:
     max_scene_points: int = 4000
     depth_fit_tol_mm: float = 10.0
     depth_fit_tol_frac: float = 0.05
-    min_quality: float = 0.25
+    min_quality: float = 0.45
     min_depth_fit: float = 0.0
     quality_weight: float = 0.5
     max_misses_per_object: int = 6
