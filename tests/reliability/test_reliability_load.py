@@ -11,11 +11,8 @@ from pathlib import Path
 
 import pytest
 
-from svc_helpers import CRACKER_PLY, POSECNN
-
 ROOT = Path(__file__).resolve().parents[2]
-pytestmark = [pytest.mark.slow,
-              pytest.mark.skipif(not (POSECNN.exists() and CRACKER_PLY.exists()), reason="real YCB-V data not present")]
+pytestmark = pytest.mark.slow
 
 
 def _load_module():
@@ -29,6 +26,9 @@ def _load_module():
 
 def test_capacity_then_overload_gives_fast_503s_not_timeouts():
     load = _load_module()
+    frame, mesh = load.POSECNN / "000001-color.png", load.MESHES / "obj_000002.ply"
+    if not (frame.exists() and mesh.exists()):  # where load.py reads them (../shared or $ZEROPOSE_SHARED)
+        pytest.skip(f"real YCB-V data not present: {frame}, {mesh}")
     cfg = load.LoadConfig(sustain_s=15, overload_s=15, overload_factor=3.0, scale=4, num_templates=6,
                           max_instances=1, pool_size=1, queue_size=2, request_timeout_s=30, rss_interval_s=0.5)
     summary = load.summarize(asyncio.run(load.run_load(cfg)))
