@@ -255,9 +255,10 @@ def test_every_instance_meets_the_quality_floor(world, estimator):
     every = estimator.estimate(frame, sets)
     assert every.instances and all(i.pose is not None and i.pose.quality >= floor for i in every.instances)
     qualities = sorted(i.pose.quality for i in every.instances)
-    strict = estimator.estimate(frame, sets, {"min_quality": qualities[len(qualities) // 2]})
+    cut = qualities[len(qualities) // 2]  # the median: some instances fall under it
+    strict = estimator.estimate(frame, sets, {"min_quality": cut})
     assert 0 < len(strict.instances) < len(every.instances)
-    assert all(i.pose.quality >= qualities[len(qualities) // 2] for i in strict.instances)
+    assert all(i.pose.quality >= cut for i in strict.instances)
 
 
 def test_width_gate_keeps_a_wide_patch_from_a_slim_object(world):
