@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from zeropose.geometry import random_rotation
-from zeropose.pipeline.fit import depth_fit, model_silhouette, pose_model, silhouette_support
+from zeropose.pipeline.fit import depth_fit, depth_residual, model_silhouette, pose_model, silhouette_support
 from zeropose.pipeline.verify import colour_agreement
 
 K = np.array([[600.0, 0, 320], [0, 600.0, 240], [0, 0, 1]])
@@ -34,6 +34,7 @@ def test_shared_projection_gives_identical_measures(seed):
     pts, T, depth = _sphere_scene(seed)
     posed = pose_model(T, pts, (640, 480), K, 5.0)
     assert depth_fit(T, pts, depth, K, 5.0) == depth_fit(T, pts, depth, K, 5.0, posed=posed) > 0.9
+    assert depth_residual(T, pts, depth, K, 5.0) == depth_residual(T, pts, depth, K, 5.0, posed=posed) < 0.1
     mask = depth > 0
     assert silhouette_support(T, pts, depth, K, 5.0, mask=mask) == silhouette_support(T, pts, depth, K, 5.0, mask=mask, posed=posed)
     rgb = np.zeros((480, 640, 3), np.uint8)
@@ -123,3 +124,31 @@ def test_model_silhouette_is_the_posed_outline_silhouette_support_judges(seed):
     assert coverage == pytest.approx((m & sil).sum() / m.sum())
     with pytest.raises(ValueError, match="larger image than size"):
         model_silhouette(posed, (320, 240))
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_depth_residual_grows_with_the_depth_error_inside_the_tolerance(seed):
+    """Moved away along the optical axis by d < tol, every judged point is about d too far: the
+    residual rises by about d / tol while the depth fit stays 1 (it cannot see the move)."""
+    pts, T, depth = _sphere_scene(seed)
+    tol = 10.0
+    base = depth_residual(T, pts, depth, K, tol)
+    last = base
+    for d in (2.0, 4.0, 6.0, 8.0):
+        moved = T.copy()
+        moved[:3, 3] *= 1.0 + d / T[2, 3]  # along the ray to the centre: every depth about d larger
+        r = depth_residual(moved, pts, depth, K, tol)
+        assert depth_fit(moved, pts, depth, K, tol) > 0.95
+        assert r > last
+        assert r - base == pytest.approx(d / tol, abs=0.06)
+        last = r
+
+
+def test_depth_residual_without_anything_to_judge_is_one_and_checks_tol():
+    pts, T, depth = _sphere_scene(4)
+    assert depth_residual(T, pts, np.zeros_like(depth), K, 5.0) == 1.0
+    behind = T.copy()
+    behind[2, 3] = -1000.0  # behind the camera: nothing visible
+    assert depth_residual(behind, pts, depth, K, 5.0) == 1.0
+    with pytest.raises(ValueError, match="tol_mm must be > 0, got 0.0"):
+        depth_residual(T, pts, depth, K, 0.0)

@@ -11,6 +11,7 @@ from zeropose.pipeline import PipelineConfig
     ("id_alternatives", -1, "id_alternatives must be >= 0, got -1"),
     ("id_margin", -0.1, "id_margin must be >= 0, got -0.1"),
     ("id_margin", float("nan"), "id_margin must be >= 0, got nan"),
+    ("residual_weight", -1.0, "residual_weight must be >= 0, got -1.0"),
     ("grey_cad_colour", "grey", "grey_cad_colour must be 'ignore' or 'match'"),
     ("min_quality", 1.5, r"min_quality must be in \[0, 1\], got 1.5"),
     ("release_coverage", -0.1, r"release_coverage must be in \[0, 1\], got -0.1"),

@@ -123,6 +123,16 @@ class PipelineConfig:
       0.701, held-out 0.672 -> 0.687, higher on every seed (the textured bottle had been turned to
       its wrong side: 2 / 5 such instances of seed 0 -> 0, benchmarks/funnel.py). colour_weight
       1.0 with raw RGB had lowered AR (seed 0: 0.712 -> 0.701 / 0.675 -> 0.669).
+    residual_weight: beyond the paper, verification (the flips, the retry's batches) ranks poses
+      by depth fit + ``colour_weight`` x colour - this x the depth residual (the mean |observed -
+      model depth| / tolerance of the visible points, capped at 1 each,
+      :func:`~zeropose.pipeline.fit.depth_residual`; 0 = off). The depth fit counts the points
+      within the tolerance (10 mm, or 5% of the diameter), so a box and its 180-degree turn,
+      whose surfaces differ by 2-7 mm (the YCB-V cracker box, the TYO-L basket), fit the same;
+      the residual tells them apart. Session 13, bop_synth AR over registration seeds 0 / 1 / 2
+      (development / held-out): off 0.741 / 0.755 -> 3.0 0.766 / 0.788, grey CAD 0.633 / 0.650
+      -> 0.672 / 0.716, higher on every seed of all four sets (seed 0: 1.0 0.779 / 0.794, 10.0
+      0.791 / 0.801; the mean over the points within the tolerance only, at 3.0: 0.786 / 0.800).
     """
 
     visual_backend: str = "handcrafted"
@@ -164,6 +174,7 @@ class PipelineConfig:
     verify_flips: bool = True
     colour_weight: float = 0.5
     verify_points: int = 500
+    residual_weight: float = 3.0
     min_score: float = 0.0
     min_visibility: float = 0.1
     grey_cad_colour: str = "ignore"
@@ -190,6 +201,8 @@ class PipelineConfig:
             raise ValueError(f"max_instances must be >= 1, got {self.max_instances}")
         if self.id_alternatives < 0:
             raise ValueError(f"id_alternatives must be >= 0, got {self.id_alternatives}")
+        if not self.residual_weight >= 0:
+            raise ValueError(f"residual_weight must be >= 0, got {self.residual_weight}")
         if not self.id_margin >= 0:
             raise ValueError(f"id_margin must be >= 0, got {self.id_margin}")
 

@@ -542,7 +542,8 @@ class Estimator:
         if cfg.verify_flips:
             inliers = pts[res.inlier_mask] if len(res.inlier_mask) == len(pts) else pts
             hyp = verify_pose(T, _subsample(inliers, cfg.verify_points, cfg.seed), ts.model_points, ts.model_colors if ts.has_colors else None,
-                              ts.info.center, frame.rgb, frame.depth_mm, frame.K, tol, cfg.colour_weight)
+                              ts.info.center, frame.rgb, frame.depth_mm, frame.K, tol, cfg.colour_weight,
+                              residual_weight=cfg.residual_weight)
             T, fit, posed, quality = hyp.cam_from_model, hyp.depth_fit, hyp.posed, hyp.quality
         else:
             posed = pose_model(T, ts.model_points, (frame.depth_mm.shape[1], frame.depth_mm.shape[0]), frame.K, tol)

@@ -112,6 +112,39 @@ def depth_fit(
     return float((agree & judged).sum() / judged.sum())
 
 
+def depth_residual(
+    cam_from_model: np.ndarray,
+    model_points: np.ndarray,
+    depth_mm: np.ndarray,
+    K: np.ndarray,
+    tol_mm: float,
+    *,
+    posed: PosedModel | None = None,
+) -> float:
+    """Mean depth disagreement (0..1) of the model's visible points at the pose: |observed -
+    model depth| / ``tol_mm``, capped at 1, over the points :func:`depth_fit` judges (observed,
+    not hidden behind something closer). A finer measure than the agreeing fraction: two poses
+    that both lie within the tolerance almost everywhere (a box and its 180-degree turn, whose
+    surfaces differ by a few mm) still differ in it. 1 when nothing can be judged.
+
+    cam_from_model (4, 4); model_points (N, 3) float32 mm; depth_mm (H, W) float32 (0 = missing).
+    """
+    check_shape("cam_from_model", cam_from_model, (4, 4))
+    depth = check_shape("depth_mm", depth_mm, (None, None))
+    if not tol_mm > 0:
+        raise ValueError(f"tol_mm must be > 0, got {tol_mm}")
+    pm = _posed(posed, cam_from_model, model_points, depth, K, tol_mm)
+    pts, vis, uv = pm.points_cam, pm.visible, pm.pixels
+    if not vis.any():
+        return 1.0
+    z_model = pts[vis, 2]
+    z_obs = depth[uv[vis, 1], uv[vis, 0]]
+    judged = (z_obs > 0) & (z_obs >= z_model - tol_mm)
+    if judged.sum() == 0:
+        return 1.0
+    return float(np.minimum(np.abs(z_obs[judged] - z_model[judged]) / tol_mm, 1.0).mean())
+
+
 def _silhouette(pm: PosedModel, size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, int] | None:
     """(model depth image (H, W) float32 mm, 0 = none; silhouette (H, W) uint8; the sampling gap
     px it was closed over) of a posed model in an image of ``size`` (W, H); None when fewer

@@ -15,7 +15,7 @@ import numpy as np
 
 from zeropose.geometry.checks import check_shape
 from zeropose.geometry.transforms import invert_transform
-from zeropose.pipeline.fit import PosedModel, depth_fit, pose_model
+from zeropose.pipeline.fit import PosedModel, depth_fit, depth_residual, pose_model
 from zeropose.registration.icp import icp
 from zeropose.registration.neighbours import NeighbourGrid
 
@@ -115,8 +115,10 @@ def verify_pose(
     tol_mm: float,
     colour_weight: float = 0.5,
     margin: float = MARGIN,
+    residual_weight: float = 0.0,
 ) -> Hypothesis:
-    """The best of the pose and its three flips (each ICP-refined), by depth fit + colour."""
+    """The best of the pose and its three flips (each ICP-refined), by depth fit + colour
+    (- ``residual_weight`` x :func:`~zeropose.pipeline.fit.depth_residual`)."""
 
     H, W = depth_mm.shape
 
@@ -126,7 +128,10 @@ def verify_pose(
         col = 0.0
         if model_colors is not None:
             col = colour_agreement(T, model_points, model_colors, rgb, depth_mm, K, tol_mm, posed=pm)
-        return Hypothesis(T, fit, col, fit + colour_weight * col, pm)
+        q = fit + colour_weight * col
+        if residual_weight:
+            q -= residual_weight * depth_residual(T, model_points, depth_mm, K, tol_mm, posed=pm)
+        return Hypothesis(T, fit, col, q, pm)
 
     base = score(cam_from_model)
     best = base
