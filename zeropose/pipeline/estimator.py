@@ -536,7 +536,7 @@ class Estimator:
                   cfg: PipelineConfig) -> tuple[PoseEstimate, float]:
         """A registration's pose (``res``, from template ``chosen``, of the points (N, 3) float32
         mm lifted from the candidate's mask), verified: (its estimate, depth fit + colour_weight x
-        colour agreement, the figure verification ranks by)."""
+        colour agreement - residual_weight x depth residual, the figure verification ranks by)."""
         tol = max(cfg.depth_fit_tol_mm, cfg.depth_fit_tol_frac * ts.diameter)
         T = res.cam_from_model
         if cfg.verify_flips:

@@ -4,7 +4,8 @@ Box-like and basket-like objects look almost the same turned 180 degrees about o
 axes; Chamfer distance from the scene to the model cannot tell the two apart. Each flip of the
 registered pose about the model's bounding-box axes (through its centre) is refined by ICP of
 the scene points onto the model surface and scored by how well it explains the observation:
-the depth fit, plus colour agreement when the model has colours.
+the depth fit, plus colour agreement when the model has colours, less the depth residual (the
+mean depth disagreement, which still sees the few mm by which a turn differs inside the tolerance).
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ class Hypothesis:
     cam_from_model: np.ndarray
     depth_fit: float
     colour: float  # -1..1 agreement of model and observed colours (0 when unknown)
-    quality: float
+    quality: float  # depth fit + colour_weight x colour - residual_weight x depth residual: what verification ranks by
     posed: PosedModel | None = None  # the model z-buffered at this pose (reusable by other fit measures)
 
 
@@ -115,7 +116,7 @@ def verify_pose(
     tol_mm: float,
     colour_weight: float = 0.5,
     margin: float = MARGIN,
-    residual_weight: float = 0.0,
+    residual_weight: float = 3.0,
 ) -> Hypothesis:
     """The best of the pose and its three flips (each ICP-refined), by depth fit + colour
     (- ``residual_weight`` x :func:`~zeropose.pipeline.fit.depth_residual`)."""
