@@ -79,6 +79,17 @@ def _posed(posed: PosedModel | None, cam_from_model, model_points, depth: np.nda
     return pose_model(cam_from_model, model_points, (depth.shape[1], depth.shape[0]), K, tol_mm)
 
 
+def _judged_depths(pm: PosedModel, depth: np.ndarray, tol_mm: float) -> tuple[np.ndarray, np.ndarray]:
+    """(model z, observed z), each (J,) float mm, of the posed model's visible points that the
+    depth measures judge: observed depth known (> 0) and not in front of the model by more than
+    ``tol_mm`` (an occluder hides the model there)."""
+    pts, vis, uv = pm.points_cam, pm.visible, pm.pixels
+    z_model = pts[vis, 2]
+    z_obs = depth[uv[vis, 1], uv[vis, 0]]
+    judged = (z_obs > 0) & (z_obs >= z_model - tol_mm)
+    return z_model[judged], z_obs[judged]
+
+
 def depth_fit(
     cam_from_model: np.ndarray,
     model_points: np.ndarray,
@@ -97,19 +108,10 @@ def depth_fit(
     """
     check_shape("cam_from_model", cam_from_model, (4, 4))
     depth = check_shape("depth_mm", depth_mm, (None, None))
-    pm = _posed(posed, cam_from_model, model_points, depth, K, tol_mm)
-    pts, vis, uv = pm.points_cam, pm.visible, pm.pixels
-    if not vis.any():
+    z_model, z_obs = _judged_depths(_posed(posed, cam_from_model, model_points, depth, K, tol_mm), depth, tol_mm)
+    if len(z_model) == 0:
         return 0.0
-    z_model = pts[vis, 2]
-    z_obs = depth[uv[vis, 1], uv[vis, 0]]
-    known = z_obs > 0
-    occluded = z_obs < z_model - tol_mm
-    judged = known & ~occluded
-    if judged.sum() == 0:
-        return 0.0
-    agree = np.abs(z_obs - z_model) <= tol_mm
-    return float((agree & judged).sum() / judged.sum())
+    return float((np.abs(z_obs - z_model) <= tol_mm).sum() / len(z_model))
 
 
 def depth_residual(
@@ -133,16 +135,10 @@ def depth_residual(
     depth = check_shape("depth_mm", depth_mm, (None, None))
     if not tol_mm > 0:
         raise ValueError(f"tol_mm must be > 0, got {tol_mm}")
-    pm = _posed(posed, cam_from_model, model_points, depth, K, tol_mm)
-    pts, vis, uv = pm.points_cam, pm.visible, pm.pixels
-    if not vis.any():
+    z_model, z_obs = _judged_depths(_posed(posed, cam_from_model, model_points, depth, K, tol_mm), depth, tol_mm)
+    if len(z_model) == 0:
         return 1.0
-    z_model = pts[vis, 2]
-    z_obs = depth[uv[vis, 1], uv[vis, 0]]
-    judged = (z_obs > 0) & (z_obs >= z_model - tol_mm)
-    if judged.sum() == 0:
-        return 1.0
-    return float(np.minimum(np.abs(z_obs[judged] - z_model[judged]) / tol_mm, 1.0).mean())
+    return float(np.minimum(np.abs(z_obs - z_model) / tol_mm, 1.0).mean())
 
 
 def _silhouette(pm: PosedModel, size: tuple[int, int]) -> tuple[np.ndarray, np.ndarray, int] | None:
