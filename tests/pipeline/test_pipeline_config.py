@@ -12,6 +12,7 @@ from zeropose.pipeline import PipelineConfig
     ("id_margin", -0.1, "id_margin must be >= 0, got -0.1"),
     ("id_margin", float("nan"), "id_margin must be >= 0, got nan"),
     ("residual_weight", -1.0, "residual_weight must be >= 0, got -1.0"),
+    ("verify_icp", "plane", "verify_icp must be 'both', 'point_to_plane' or 'point_to_point', got 'plane'"),
     ("grey_cad_colour", "grey", "grey_cad_colour must be 'ignore' or 'match'"),
     ("min_quality", 1.5, r"min_quality must be in \[0, 1\], got 1.5"),
     ("release_coverage", -0.1, r"release_coverage must be in \[0, 1\], got -0.1"),

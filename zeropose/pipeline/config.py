@@ -133,6 +133,22 @@ class PipelineConfig:
       (development / held-out): off 0.741 / 0.755 -> 3.0 0.766 / 0.788, grey CAD 0.633 / 0.650
       -> 0.672 / 0.716, higher on every seed of all four sets (seed 0: 1.0 0.779 / 0.794, 10.0
       0.791 / 0.801; the mean over the points within the tolerance only, at 3.0: 0.786 / 0.800).
+    verify_icp: how verification's ICP refines each flip onto the model's surface samples:
+      "point_to_point" (before session 14), "point_to_plane" (on the samples' PCA normals,
+      :func:`~zeropose.pipeline.verify.model_normals`) or "both" (each flip refined both ways,
+      six hypotheses for the same arbiter). The samples lie a few mm apart (the cracker box's
+      4096: nearest neighbour 2.5 mm on the median) and point-to-point pulls the scene onto
+      them: it left flips 3-8 mm off the truth, which then scored worse than the pose in hand
+      although the true turn scores better. Point-to-plane alone turned the real TYO-L basket
+      round (MSSD 0.054 -> 0.836 x diameter: on the woven scan its flip scored 0.011 over the
+      pose in hand, under the 0.02 margin, where point-to-point's scored 0.022). Session 14,
+      bop_synth AR over registration seeds 0 / 1 / 2 (development / held-out; grey CAD):
+      point_to_point 0.766 / 0.788 (0.672 / 0.716), point_to_plane 0.777 / 0.815 (0.691 /
+      0.722), both 0.779 / 0.815 (0.695 / 0.729): above point_to_point on every seed of the four
+      sets. Cost: twice the flip refinements (frame 1 of YCB-V, 3 objects: verification 0.4-0.6
+      -> 0.7 s of CPU). Measured, not taken: normals of the 8 nearest within 5 x the spacing
+      (point_to_plane, seed 0) 0.781 / 0.830; the 6 nearest for samples with fewer than 6 within
+      the radius (point_to_plane, seeds 0-2) 0.768 / 0.815.
     """
 
     visual_backend: str = "handcrafted"
@@ -175,6 +191,7 @@ class PipelineConfig:
     colour_weight: float = 0.5
     verify_points: int = 500
     residual_weight: float = 3.0
+    verify_icp: str = "both"
     min_score: float = 0.0
     min_visibility: float = 0.1
     grey_cad_colour: str = "ignore"
@@ -201,6 +218,8 @@ class PipelineConfig:
             raise ValueError(f"max_instances must be >= 1, got {self.max_instances}")
         if self.id_alternatives < 0:
             raise ValueError(f"id_alternatives must be >= 0, got {self.id_alternatives}")
+        if self.verify_icp not in ("both", "point_to_plane", "point_to_point"):
+            raise ValueError(f"verify_icp must be 'both', 'point_to_plane' or 'point_to_point', got {self.verify_icp!r}")
         if not self.residual_weight >= 0:
             raise ValueError(f"residual_weight must be >= 0, got {self.residual_weight}")
         if not self.id_margin >= 0:

@@ -22,7 +22,7 @@ from zeropose.orientation.scoring import revise_score, visibility_estimate
 from zeropose.pipeline.config import PipelineConfig
 from zeropose.pipeline.embed_task import EmbedTask, concat_embeddings, embed_masks, run_embed_task
 from zeropose.pipeline.fit import depth_fit, model_silhouette, pose_model, silhouette_support
-from zeropose.pipeline.verify import MARGIN, verify_pose
+from zeropose.pipeline.verify import MARGIN, model_normals, verify_pose
 from zeropose.pipeline.frame import Frame
 from zeropose.pipeline.results import FrameResult, Instance, PoseEstimate, StageTimings
 from zeropose.pipeline.search import SearchResult, SearchTask, search_pose
@@ -132,6 +132,7 @@ class Estimator:
         self._full_cache: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
         self._patch_cache: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
         self._width_cache: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+        self._normal_cache: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
         self._lock = threading.Lock()
 
     def close(self) -> None:
@@ -280,6 +281,11 @@ class Estimator:
     def _max_width(self, ts: Any) -> float:
         """The object's :func:`~zeropose.discovery.gate.max_silhouette_width` (mm), once per set."""
         return self._per_set(self._width_cache, ts, None, lambda: max_silhouette_width(ts.model_points))
+
+    def _model_normals(self, ts: Any) -> np.ndarray:
+        """Normals (M, 3) float64 of the object's surface samples (verification's point-to-plane
+        ICP), once per set."""
+        return self._per_set(self._normal_cache, ts, None, lambda: model_normals(ts.model_points))
 
     def _full_model_embedding(self, ts: Any, cfg: PipelineConfig):
         return self._per_set(self._full_cache, ts, cfg.registration,
@@ -543,7 +549,8 @@ class Estimator:
             inliers = pts[res.inlier_mask] if len(res.inlier_mask) == len(pts) else pts
             hyp = verify_pose(T, _subsample(inliers, cfg.verify_points, cfg.seed), ts.model_points, ts.model_colors if ts.has_colors else None,
                               ts.info.center, frame.rgb, frame.depth_mm, frame.K, tol, cfg.colour_weight,
-                              residual_weight=cfg.residual_weight)
+                              residual_weight=cfg.residual_weight, icp=cfg.verify_icp,
+                              model_normals=None if cfg.verify_icp == "point_to_point" else self._model_normals(ts))
             T, fit, posed, quality = hyp.cam_from_model, hyp.depth_fit, hyp.posed, hyp.quality
         else:
             posed = pose_model(T, ts.model_points, (frame.depth_mm.shape[1], frame.depth_mm.shape[0]), frame.K, tol)

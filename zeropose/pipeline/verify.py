@@ -3,7 +3,8 @@
 Box-like and basket-like objects look almost the same turned 180 degrees about one of their
 axes; Chamfer distance from the scene to the model cannot tell the two apart. Each flip of the
 registered pose about the model's bounding-box axes (through its centre) is refined by ICP of
-the scene points onto the model surface and scored by how well it explains the observation:
+the scene points onto the model surface (point-to-point, point-to-plane on the normals of the
+model's surface samples, or both ways) and scored by how well it explains the observation:
 the depth fit, plus colour agreement when the model has colours, less the depth residual (the
 mean depth disagreement, which still sees the few mm by which a turn differs inside the tolerance).
 """
@@ -13,12 +14,14 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from zeropose.geometry.checks import check_shape
 from zeropose.geometry.transforms import invert_transform
 from zeropose.pipeline.fit import PosedModel, depth_fit, depth_residual, pose_model
 from zeropose.registration.icp import icp
 from zeropose.registration.neighbours import NeighbourGrid
+from zeropose.registration.pointcloud import estimate_normals
 
 
 @dataclass(frozen=True)
@@ -43,6 +46,9 @@ def flips_about_center(center: np.ndarray) -> list[np.ndarray]:
         out.append(T)
     return out
 
+
+_ICP_WAYS = {"point_to_point": ("point_to_point",), "point_to_plane": ("point_to_plane",),
+             "both": ("point_to_point", "point_to_plane")}
 
 MARGIN = 0.02  # how much better (depth fit + colour) another pose must be to replace the one in hand
 
@@ -92,15 +98,33 @@ def colour_agreement(
     return float((obs * mod).sum() / den)
 
 
+def model_normals(model_points: np.ndarray, radius_factor: float = 3.0, max_nn: int = 30) -> np.ndarray:
+    """Unit normals (M, 3) float64 of a model's surface samples (M, 3) float mm, M >= 3: PCA of
+    up to ``max_nn`` neighbours within ``radius_factor`` x the samples' median spacing (distance
+    to the nearest other sample), as :func:`~zeropose.registration.pointcloud.estimate_normals`
+    makes them (a sample with fewer than 3 there, in a sparse spot of random samples, gets the
+    whole cloud's plane normal). The sign is arbitrary: a point-to-plane step does not use it."""
+    pts = check_shape("model_points", model_points, (None, 3)).astype(np.float64)
+    if len(pts) < 3:
+        raise ValueError(f"model_normals needs at least 3 points, got shape {pts.shape}")
+    if not radius_factor > 0:
+        raise ValueError(f"radius_factor must be > 0, got {radius_factor}")
+    d, _ = cKDTree(pts).query(pts, 2)
+    return estimate_normals(pts, radius_factor * max(float(np.median(d[:, 1])), 1e-6), max_nn)
+
+
 def refine_to_scene(cam_from_model: np.ndarray, scene_pts: np.ndarray, model_pts: np.ndarray, cut_mm: float,
-                    model_grid: NeighbourGrid | None = None) -> np.ndarray:
+                    model_grid: NeighbourGrid | None = None, model_normals: np.ndarray | None = None) -> np.ndarray:
     """ICP of the scene points (N, 3) mm onto the model surface samples (M, 3) mm from a pose
-    (``model_grid``: a :class:`NeighbourGrid` of ``model_pts``, when the caller already has one)."""
+    (``model_grid``: a :class:`NeighbourGrid` of ``model_pts``, when the caller already has one).
+    With ``model_normals`` (M, 3) the step is point-to-plane: the scene then slides along the
+    surface between the samples instead of snapping to them (samples a few mm apart left
+    point-to-point poses a few mm off)."""
     cuts = [cut_mm * f for f in (2.0, 1.5, 1.0, 0.7, 0.5, 0.5, 0.5, 0.5)]
     if model_grid is None:
         model_grid = NeighbourGrid(model_pts, max(cut_mm, 1e-3))  # the cell sets speed only
     res = icp(np.asarray(scene_pts, np.float64), np.asarray(model_pts, np.float64), invert_transform(cam_from_model), cuts,
-              target_grid=model_grid)
+              target_grid=model_grid, target_normals=model_normals)
     return invert_transform(res.target_from_source)
 
 
@@ -117,9 +141,21 @@ def verify_pose(
     colour_weight: float = 0.5,
     margin: float = MARGIN,
     residual_weight: float = 3.0,
+    model_normals: np.ndarray | None = None,
+    icp: str = "point_to_point",
 ) -> Hypothesis:
-    """The best of the pose and its three flips (each ICP-refined), by depth fit + colour
-    (- ``residual_weight`` x :func:`~zeropose.pipeline.fit.depth_residual`)."""
+    """The best of the pose and its three flips, by depth fit + colour (- ``residual_weight`` x
+    :func:`~zeropose.pipeline.fit.depth_residual`); a flip replaces the best so far when it
+    scores more than ``margin`` above it. Each flip is ICP-refined ``icp``: "point_to_point",
+    "point_to_plane" (on ``model_normals`` (M, 3), see :func:`model_normals`) or "both" (each
+    flip refined both ways, six hypotheses: point-to-plane lands between the samples of a solid
+    part, point-to-point holds better where the normals are noisy, as on a woven basket)."""
+    if icp not in _ICP_WAYS:
+        raise ValueError(f"icp must be one of {sorted(_ICP_WAYS)}, got {icp!r}")
+    if icp != "point_to_point":
+        if model_normals is None:
+            raise ValueError(f"icp {icp!r} needs model_normals (see model_normals()), got None")
+        check_shape("model_normals", model_normals, (len(model_points), 3))
 
     H, W = depth_mm.shape
 
@@ -137,12 +173,14 @@ def verify_pose(
     base = score(cam_from_model)
     best = base
     grid = NeighbourGrid(model_points, max(tol_mm, 1e-3))  # one grid for the three flips' ICP
+    ways = [None if w == "point_to_point" else model_normals for w in _ICP_WAYS[icp]]
     for F in flips_about_center(center):
-        try:
-            T = refine_to_scene(cam_from_model @ F, scene_pts, model_points, tol_mm, grid)
-        except (ValueError, np.linalg.LinAlgError):
-            continue
-        h = score(T)
-        if h.quality > best.quality + margin:
-            best = h
+        for normals in ways:
+            try:
+                T = refine_to_scene(cam_from_model @ F, scene_pts, model_points, tol_mm, grid, normals)
+            except (ValueError, np.linalg.LinAlgError):
+                continue
+            h = score(T)
+            if h.quality > best.quality + margin:
+                best = h
     return best
