@@ -149,7 +149,8 @@ def verify_pose(
     scores more than ``margin`` above it. Each flip is ICP-refined ``icp``: "point_to_point",
     "point_to_plane" (on ``model_normals`` (M, 3), see :func:`model_normals`) or "both" (each
     flip refined both ways, six hypotheses: point-to-plane lands between the samples of a solid
-    part, point-to-point holds better where the normals are noisy, as on a woven basket)."""
+    part, point-to-point holds better where the normals are noisy, as on a woven basket). The
+    default needs no normals; the estimator passes ``PipelineConfig.verify_icp`` ("both")."""
     if icp not in _ICP_WAYS:
         raise ValueError(f"icp must be one of {sorted(_ICP_WAYS)}, got {icp!r}")
     if icp != "point_to_point":
