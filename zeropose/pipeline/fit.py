@@ -90,6 +90,15 @@ def _judged_depths(pm: PosedModel, depth: np.ndarray, tol_mm: float) -> tuple[np
     return z_model[judged], z_obs[judged]
 
 
+def _judged(cam_from_model: np.ndarray, model_points: np.ndarray, depth_mm: np.ndarray, K: np.ndarray, tol_mm: float,
+            posed: PosedModel | None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`_judged_depths` of the pose (``posed``, or z-buffered here), the inputs checked:
+    what :func:`depth_fit` and :func:`depth_residual` both measure."""
+    check_shape("cam_from_model", cam_from_model, (4, 4))
+    depth = check_shape("depth_mm", depth_mm, (None, None))
+    return _judged_depths(_posed(posed, cam_from_model, model_points, depth, K, tol_mm), depth, tol_mm)
+
+
 def depth_fit(
     cam_from_model: np.ndarray,
     model_points: np.ndarray,
@@ -106,9 +115,7 @@ def depth_fit(
     the model (occlusion), are left out of the fraction. 0 when nothing can be judged.
     ``posed``: the same pose already made by :func:`pose_model` (saves the z-buffer).
     """
-    check_shape("cam_from_model", cam_from_model, (4, 4))
-    depth = check_shape("depth_mm", depth_mm, (None, None))
-    z_model, z_obs = _judged_depths(_posed(posed, cam_from_model, model_points, depth, K, tol_mm), depth, tol_mm)
+    z_model, z_obs = _judged(cam_from_model, model_points, depth_mm, K, tol_mm, posed)
     if len(z_model) == 0:
         return 0.0
     return float((np.abs(z_obs - z_model) <= tol_mm).sum() / len(z_model))
@@ -131,11 +138,9 @@ def depth_residual(
 
     cam_from_model (4, 4); model_points (N, 3) float32 mm; depth_mm (H, W) float32 (0 = missing).
     """
-    check_shape("cam_from_model", cam_from_model, (4, 4))
-    depth = check_shape("depth_mm", depth_mm, (None, None))
     if not tol_mm > 0:
         raise ValueError(f"tol_mm must be > 0, got {tol_mm}")
-    z_model, z_obs = _judged_depths(_posed(posed, cam_from_model, model_points, depth, K, tol_mm), depth, tol_mm)
+    z_model, z_obs = _judged(cam_from_model, model_points, depth_mm, K, tol_mm, posed)
     if len(z_model) == 0:
         return 1.0
     return float(np.minimum(np.abs(z_obs - z_model) / tol_mm, 1.0).mean())
