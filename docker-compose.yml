@@ -79,7 +79,7 @@ services:
     environment:
       <<: *zeropose-env
       ZEROPOSE_POOL_SIZE: "1"              # warm estimators per replica: scale with replicas / CPUs
-      ZEROPOSE_REGISTRATION_WORKERS: "0"   # pose-search processes per replica (cores to spare: 2-8)
+      ZEROPOSE_REGISTRATION_WORKERS: "0"   # candidate-pose processes per replica (cores to spare: 2-8)
       ZEROPOSE_QUEUE_SIZE: "4"
     volumes:
       - blobs:/data/blobs

@@ -33,7 +33,7 @@ class Settings(BaseSettings):
     request_timeout_s: float = Field(60.0, gt=0, description="Per-request estimate timeout (queue wait + run) -> 504.")
     retry_after_s: int = Field(2, ge=1, description="Retry-After sent with 503 when the queue is full.")
     registration_workers: int = Field(0, ge=0, description="Worker processes shared by the pool's estimators for the "
-                                      "per-candidate pose searches of a frame, and its proposals' embedding with the weight-free visual backend "
+                                      "per-candidate poses of a frame (search, verification), and its proposals' embedding with the weight-free visual backend "
                                       "(0 = in the estimator's thread). "
                                       "About 200 MB each; worth it with cores to spare (2 on 2 cores: registration 1.3-1.4x).")
 

@@ -5,7 +5,7 @@ next to the baseline "global registration of the full CAD model cloud against th
 Frame: the real YCB-V frame 000001 (640x480, depth 0.1 mm). Objects: the shared real meshes,
 topped up with procedural parts to reach 8. Accuracy of both methods: benchmarks/bop_synth.py.
 Each object count is timed in-process and, with ``--workers N`` (default 2, 0 = skip), with the
-per-candidate pose searches in N worker processes (same instances, same bits). ``cpu`` columns:
+per-candidate poses (search, verification) in N worker processes (same instances, same bits). ``cpu`` columns:
 CPU seconds per frame of this process (and of the workers), next to the wall-clock ones.
 Usage: python benchmarks/estimate.py [--repeats 3] [--workers 2] [--grey-cad-colour ignore|match]
 """
@@ -119,7 +119,7 @@ def main() -> None:
         cols += [f"registration_w{args.workers}", f"total_w{args.workers}", f"cpu_w{args.workers}", "x_in_process", "same_poses"]
     print("seconds per 640x480 frame (median of repeats); cpu = CPU seconds of the frame (workers included);"
           " baseline = global registration per prompted object"
-          + (f"; _w{args.workers}: pose searches in {args.workers} worker processes" if par is not None else ""))
+          + (f"; _w{args.workers}: candidate poses in {args.workers} worker processes" if par is not None else ""))
     print(table(rows, cols))
     print(f"peak RSS: {peak_rss_mb():.0f} MB; target: <= 1.5 s per frame for 3 objects")
 

@@ -86,8 +86,8 @@ def _traced_estimator(config):
                           "registered": {}}
             return cands, emb, n
 
-        def _register(self, frame, c, ts, k_idx, cfg, task=None, searched=None):
-            pose = super()._register(frame, c, ts, k_idx, cfg, task, searched)
+        def _register(self, frame, c, ts, k_idx, cfg, *args, **kwargs):
+            pose = super()._register(frame, c, ts, k_idx, cfg, *args, **kwargs)
             ok = pose is not None and pose.quality >= cfg.min_quality and pose.depth_fit >= cfg.min_depth_fit
             self.trace["registered"][(c.proposal_index, ts.object_id)] = ok
             return pose

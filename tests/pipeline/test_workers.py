@@ -173,3 +173,41 @@ def test_proposal_embedding_in_the_workers_gives_the_in_process_bits(pool):
     # a backend that does not say it is process-safe stays in this process (it could not be sent)
     local = Estimator(visual=_Unpicklable(), workers=pool)._embed_masks(rgb, masks)
     assert np.array_equal(local.image, want.image)
+
+
+def _touch(path: str) -> str:
+    open(path, "w").close()
+    return path
+
+
+def test_imap_never_computes_what_is_not_kept_and_sends_a_bounded_window(pool, tmp_path):
+    """Items ``keep`` refuses are neither computed nor awaited (they yield None). With
+    ``ahead=0`` only the awaited item is in the workers: once the caller stops wanting items
+    past 2 (after reading item 1), items 3-5 are never computed."""
+    paths = [str(tmp_path / "a" / str(i)) for i in range(6)]
+    os.mkdir(tmp_path / "a")
+    assert list(pool.imap(_touch, paths, ahead=2, keep=lambda j: j % 2 == 0)) == [paths[0], None, paths[2], None, paths[4], None]
+    assert sorted(os.listdir(tmp_path / "a")) == ["0", "2", "4"]
+    paths = [str(tmp_path / "b" / str(i)) for i in range(6)]
+    os.mkdir(tmp_path / "b")
+    last = {"wanted": None}
+    got = []
+    for i, out in enumerate(pool.imap(_touch, paths, ahead=0, keep=lambda j: last["wanted"] is None or j <= last["wanted"])):
+        got.append(out)
+        if i == 1:
+            last["wanted"] = 2
+    assert got == paths[:3] + [None] * 3
+    assert sorted(os.listdir(tmp_path / "b")) == ["0", "1", "2"]
+    with pytest.raises(ValueError, match="ahead"):
+        pool.imap(_square, [1], ahead=-1)
+
+
+def test_a_stream_runs_one_more_task_between_its_items(pool):
+    stream = pool.imap(_square, range(6), ahead=1)
+    got = [next(stream), stream.run(_square, 10), next(stream)]
+    assert got == [0, 100, 1] and list(stream) == [4, 9, 16, 25]
+    assert pool.run(_square, 5) == 25
+    stream = pool.imap(_square, range(6))
+    assert next(stream) == 0
+    stream.close()  # the rest are dropped
+    assert list(stream) == []

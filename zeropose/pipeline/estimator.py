@@ -19,13 +19,16 @@ from zeropose.discovery.nms import mask_iou, mask_nms
 from zeropose.geometry.camera import backproject
 from zeropose.orientation.patch_matching import PatchIndex, indexed_patch_scores, top_k
 from zeropose.orientation.scoring import revise_score, visibility_estimate
+from zeropose.pipeline.candidate import (CandidateTask, ObjectModel, RetryTask, register_candidate, retry_candidate,
+                                         subsample, verified_pose)
 from zeropose.pipeline.config import PipelineConfig
 from zeropose.pipeline.embed_task import EmbedTask, concat_embeddings, embed_masks, run_embed_task
-from zeropose.pipeline.fit import depth_fit, model_silhouette, pose_model, silhouette_support
-from zeropose.pipeline.verify import MARGIN, model_normals, verify_pose
+from zeropose.pipeline.fit import model_silhouette, pose_model
 from zeropose.pipeline.frame import Frame
 from zeropose.pipeline.results import FrameResult, Instance, PoseEstimate, StageTimings
-from zeropose.pipeline.search import SearchResult, SearchTask, search_pose
+from zeropose.pipeline.search import SearchTask
+from zeropose.pipeline.shared_frame import FrameArrays, FrameRef, SharedFrame
+from zeropose.pipeline.verify import model_normals
 from zeropose.pipeline.workers import WorkerPool
 from zeropose.registration.embedding import compute_geometric_embedding
 from zeropose.registration.errors import RegistrationError
@@ -34,6 +37,7 @@ from zeropose.render.crop import mask_bounds
 from zeropose.visual.base import VisualEmbeddings
 
 _MIN_EMBED_BATCH = 8  # fewer crops than this per worker task are not worth sending
+_AHEAD_PER_WORKER = 2  # candidates in the workers per worker beyond the one awaited (see _register_all)
 _WIDTH_MARGIN_PX = 2.0  # the width gate's allowance for mask quantisation, in pixels at the proposal's depth
 
 
@@ -88,13 +92,6 @@ class _Comparable:
         return hit
 
 
-def _subsample(points: np.ndarray, cap: int, seed: int) -> np.ndarray:
-    if len(points) <= cap:
-        return points
-    idx = np.random.default_rng(seed).choice(len(points), cap, replace=False)
-    return points[np.sort(idx)]
-
-
 class Estimator:
     """Discovery -> Orientation -> Registration with warm backends.
 
@@ -107,7 +104,7 @@ class Estimator:
     def __init__(self, config: PipelineConfig | None = None, *, visual: Any = None, proposals: Any = None,
                  workers: WorkerPool | int | None = None) -> None:
         self.config = config or PipelineConfig()
-        # candidates' pose searches in worker processes: a shared WorkerPool, or a count for a
+        # candidates' poses (search, verification) in worker processes: a shared WorkerPool, or a count for a
         # pool of our own (closed by close()); None / 0: in this process, one after the other
         self._owns_workers = False
         self._workers: WorkerPool | None = None
@@ -417,22 +414,28 @@ class Estimator:
         (none is rejected). ``rejected``: gets the proposals registered and rejected."""
         out: list[tuple[Instance, int]] = []
         misses: dict[int, int] = {}  # each object's rejections in a row
+
+        def skipped(n: int) -> bool:  # the miss rule; once true for a candidate it stays true
+            return misses.get(oriented[n][0].object_pos, 0) >= cfg.max_misses_per_object
+
         tasks: list[Any] = [None] * len(oriented)
-        searched: Iterator[Any] = itertools.repeat(None)  # in-process: each search runs in _register
+        outcomes: Iterator[Any] = itertools.repeat(None)  # in-process: each candidate runs in _register
         parallel = self._workers is not None and cfg.viewpoint_filtering and len(oriented) > 1
-        if parallel:
-            # every search goes to the workers at once and each pose is verified here as soon as
-            # its search is back (searches the miss rule below skips are computed and dropped:
-            # the instances are the same bits as in-process)
-            tasks = [self._search_task(frame, o[0], sets[o[0].object_pos], o[1], cfg) for o in oriented]
-            searched = self._workers.imap(search_pose, tasks)
+        shared = SharedFrame(FrameArrays.of(frame)) if parallel else None
         try:
+            if parallel:
+                # each candidate's whole pose (search, verification) in the workers, a few ahead
+                # of the one awaited here; a candidate the miss rule skips is not sent (the
+                # instances are the same bits as in-process)
+                tasks = [self._candidate_task(shared.ref, frame, o[0], sets[o[0].object_pos], o[1], cfg) for o in oriented]
+                outcomes = self._workers.imap(register_candidate, tasks, ahead=_AHEAD_PER_WORKER * self._workers.processes,
+                                              keep=lambda n: not skipped(n))
             for n, (c, k_idx, sp_best, vis, score, disc_score) in enumerate(oriented):
-                result = next(searched)
-                if misses.get(c.object_pos, 0) >= cfg.max_misses_per_object:
+                outcome = next(outcomes)
+                if skipped(n):
                     continue
                 ts = sets[c.object_pos]
-                pose = self._register(frame, c, ts, k_idx, cfg, tasks[n], result)
+                pose = self._register(frame, c, ts, k_idx, cfg, tasks[n], outcome, run=outcomes.run if parallel else None)
                 bad = pose is None or pose.quality < cfg.min_quality or pose.depth_fit < cfg.min_depth_fit
                 if bad and not given:  # given masks are objects by the caller's word: keep them
                     misses[c.object_pos] = misses.get(c.object_pos, 0) + 1
@@ -448,8 +451,10 @@ class Estimator:
                                 visibility=vis)
                 out.append((inst, -1 - n if given else c.proposal_index))
         finally:
-            if parallel:  # drop the workers' searches not started (an exception ended the loop)
-                searched.close()
+            if parallel:  # drop the candidates not started (an exception ended the loop)
+                outcomes.close()
+            if shared is not None:
+                shared.close()
         return out
 
     def _released(self, frame: Frame, found: list[tuple[Instance, int]], rejected: set[int], suppressed: tuple,
@@ -500,74 +505,53 @@ class Estimator:
         kept_ids = {id(k) for k in kept}
         return kept, [r for r in reps if id(r) not in kept_ids], groups
 
-    def _search_task(self, frame: Frame, c: _Candidate, ts: Any, k_idx: np.ndarray, cfg: PipelineConfig) -> SearchTask:
-        """The candidate's pose search: its lifted points against its best templates."""
+    def _object_model(self, ts: Any, cfg: PipelineConfig) -> ObjectModel:
+        """The object as verification reads it (its normals only for a point-to-plane ICP)."""
+        normals = self._model_normals(ts) if cfg.verify_flips and cfg.verify_icp != "point_to_point" else None
+        return ObjectModel(ts.model_points, ts.model_colors if ts.has_colors else None, normals, ts.info.center)
+
+    def _candidate_task(self, frame_data: FrameArrays | FrameRef, frame: Frame, c: _Candidate, ts: Any, k_idx: np.ndarray,
+                        cfg: PipelineConfig) -> CandidateTask:
+        """The candidate's pose: its lifted points searched against its best templates, then
+        verified against the frame (``frame_data``: the frame's arrays or a reference to them)."""
         pts = _lifted(frame, c.mask, cfg.max_scene_points, cfg.seed)
         budget = max(cfg.top_k, min(cfg.max_candidates, len(k_idx)))
-        return _templates_task(pts, ts, k_idx[:budget], cfg)
+        x0, y0, x1, y1 = mask_bounds(c.mask)
+        return CandidateTask(_templates_task(pts, ts, k_idx[:budget], cfg), frame_data, (x0, y0),
+                             np.ascontiguousarray(c.mask[y0:y1, x0:x1]), self._object_model(ts, cfg), _tolerance(ts, cfg),
+                             tuple(int(k) for k in k_idx[: cfg.top_k]), cfg)
 
     def _register(self, frame: Frame, c: _Candidate, ts: Any, k_idx: np.ndarray, cfg: PipelineConfig,
-                  task: SearchTask | None = None, searched: SearchResult | None = None) -> PoseEstimate | None:
-        """Pose of one candidate (``searched``: its search, already run by the workers), verified;
-        one that explains the depth poorly gets a wider search (``retry_fit``)."""
+                  task: CandidateTask | None = None, outcome: Any = None,
+                  run: Callable[[Callable, Any], Any] | None = None) -> PoseEstimate | None:
+        """Pose of one candidate (``outcome``: its :func:`register_candidate`, already run by the
+        workers), verified; one that explains the depth poorly gets a wider search (``retry_fit``),
+        by ``run(retry_candidate, task)`` when given (the workers' stream), else here."""
         if not cfg.viewpoint_filtering:
             pts = _lifted(frame, c.mask, cfg.max_scene_points, cfg.seed)
             try:
                 res = register(pts, [self._full_model_embedding(ts, cfg)], ts.radius, cfg.registration)
             except RegistrationError:
                 return None
-            return self._verified(frame, c, ts, pts, res, int(k_idx[0]), k_idx, cfg)[0]
-        task = task if task is not None else self._search_task(frame, c, ts, k_idx, cfg)
-        searched = searched if searched is not None else search_pose(task)
-        if searched.registration is None:
-            return None
-        pose, quality = self._verified(frame, c, ts, task.scene_points, searched.registration, searched.template, k_idx, cfg)
-        wrong_view = cfg.retry_min_fit <= pose.depth_fit < cfg.retry_fit and \
-            min(pose.silhouette_fit, pose.mask_coverage) >= cfg.retry_outline
-        if not wrong_view:
-            return pose
+            return verified_pose(FrameArrays.of(frame), c.mask, self._object_model(ts, cfg), _tolerance(ts, cfg), pts, res,
+                                 int(k_idx[0]), tuple(int(k) for k in k_idx[: cfg.top_k]), cfg)[0]
+        task = task if task is not None else self._candidate_task(FrameArrays.of(frame), frame, c, ts, k_idx, cfg)
+        outcome = outcome if outcome is not None else register_candidate(task)
+        if outcome.pose is None or not outcome.wrong_view:
+            return outcome.pose
         # the best templates by patch score need not hold the viewpoint (a wrong view explains the
         # points and the outline but not the depth): search the next ones, each batch verified
-        rest = k_idx[searched.tried: searched.tried + cfg.retry_templates]
+        rest = k_idx[outcome.tried: outcome.tried + cfg.retry_templates]
         if len(rest) == 0:
-            return pose
-        retry = replace(_templates_task(task.scene_points, ts, rest, cfg), good_chamfer_mm=-np.inf, every_batch=True)
-        for res, template in search_pose(retry).batches:
-            p, q = self._verified(frame, c, ts, task.scene_points, res, template, k_idx, cfg)
-            if q > quality + MARGIN:  # as a flip must, in verify_pose
-                pose, quality = p, q
-        return pose
+            return outcome.pose
+        search = replace(_templates_task(task.search.scene_points, ts, rest, cfg), good_chamfer_mm=-np.inf, every_batch=True)
+        retry = RetryTask(replace(task, search=search), outcome.pose, outcome.quality)
+        return run(retry_candidate, retry) if run is not None else retry_candidate(retry)
 
-    def _verified(self, frame: Frame, c: _Candidate, ts: Any, pts: np.ndarray, res: Any, chosen: int, k_idx: np.ndarray,
-                  cfg: PipelineConfig) -> tuple[PoseEstimate, float]:
-        """A registration's pose (``res``, from template ``chosen``, of the points (N, 3) float32
-        mm lifted from the candidate's mask), verified: (its estimate, depth fit + colour_weight x
-        colour agreement - residual_weight x depth residual, the figure verification ranks by)."""
-        tol = max(cfg.depth_fit_tol_mm, cfg.depth_fit_tol_frac * ts.diameter)
-        T = res.cam_from_model
-        if cfg.verify_flips:
-            inliers = pts[res.inlier_mask] if len(res.inlier_mask) == len(pts) else pts
-            hyp = verify_pose(T, _subsample(inliers, cfg.verify_points, cfg.seed), ts.model_points, ts.model_colors if ts.has_colors else None,
-                              ts.info.center, frame.rgb, frame.depth_mm, frame.K, tol, cfg.colour_weight,
-                              residual_weight=cfg.residual_weight, icp=cfg.verify_icp,
-                              model_normals=None if cfg.verify_icp == "point_to_point" else self._model_normals(ts))
-            T, fit, posed, quality = hyp.cam_from_model, hyp.depth_fit, hyp.posed, hyp.quality
-        else:
-            posed = pose_model(T, ts.model_points, (frame.depth_mm.shape[1], frame.depth_mm.shape[0]), frame.K, tol)
-            fit = depth_fit(T, ts.model_points, frame.depth_mm, frame.K, tol, posed=posed)
-            quality = fit
-        support, coverage = silhouette_support(T, ts.model_points, frame.depth_mm, frame.K, tol, mask=c.mask, posed=posed)
-        pose = PoseEstimate(
-            cam_from_model=T,
-            depth_fit=fit,
-            silhouette_fit=support,
-            mask_coverage=coverage,
-            chamfer_mm=float(res.chamfer_mm),
-            depth_fit_tol_mm=float(tol),
-            template_index=chosen,
-            viewpoint_candidates=tuple(int(k) for k in k_idx[: cfg.top_k]),
-        )
-        return pose, quality
+
+def _tolerance(ts: Any, cfg: PipelineConfig) -> float:
+    """The object's depth-fit tolerance, mm."""
+    return max(cfg.depth_fit_tol_mm, cfg.depth_fit_tol_frac * ts.diameter)
 
 
 def _templates_task(pts: np.ndarray, ts: Any, ks: np.ndarray, cfg: PipelineConfig) -> SearchTask:
@@ -583,7 +567,7 @@ def _templates_task(pts: np.ndarray, ts: Any, ks: np.ndarray, cfg: PipelineConfi
 def _lifted(frame: Frame, mask: np.ndarray, cap: int, seed: int) -> np.ndarray:
     """A mask's (H, W) bool observed points in the camera frame, (N <= cap, 3) float32 mm (a
     seeded subsample when there are more)."""
-    return _subsample(backproject(frame.depth_mm, frame.K, mask), cap, seed)
+    return subsample(backproject(frame.depth_mm, frame.K, mask), cap, seed)
 
 
 def _mask_depth(mask: np.ndarray, depth_mm: np.ndarray) -> tuple[float, float]:
