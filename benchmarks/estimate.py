@@ -6,7 +6,8 @@ Frame: the real YCB-V frame 000001 (640x480, depth 0.1 mm). Objects: the shared 
 topped up with procedural parts to reach 8. Accuracy of both methods: benchmarks/bop_synth.py.
 Each object count is timed in-process and, with ``--workers N`` (default 2, 0 = skip), with the
 per-candidate poses (search, verification) in N worker processes (same instances, same bits). ``cpu`` columns:
-CPU seconds per frame of this process (and of the workers), next to the wall-clock ones.
+CPU seconds per frame of this process and the workers, ``cpu_est`` of this process alone (the serial
+part: discovery, orientation, sending the tasks), next to the wall-clock ones.
 Usage: python benchmarks/estimate.py [--repeats 3] [--workers 2] [--grey-cad-colour ignore|match]
 """
 
@@ -75,12 +76,13 @@ def main() -> None:
     rows = []
 
     def timed(estimator, sub, pids=()):
-        stages = {k: [] for k in ("discovery", "orientation", "registration", "total", "cpu")}
+        stages = {k: [] for k in ("discovery", "orientation", "registration", "total", "cpu", "cpu_est")}
         r = None
         for _ in range(args.repeats):
-            c0 = cpu_seconds(pids)
+            c0, e0 = cpu_seconds(pids), time.process_time()
             r = estimator.estimate(frame, sub)
             stages["cpu"].append(cpu_seconds(pids) - c0)
+            stages["cpu_est"].append(time.process_time() - e0)
             for k in ("discovery", "orientation", "registration", "total"):
                 stages[k].append(getattr(r.timings, k))
         return {k: float(np.median(v)) for k, v in stages.items()}, r
@@ -109,15 +111,18 @@ def main() -> None:
                 and (a.pose is None or np.array_equal(a.pose.cam_from_model, b_.pose.cam_from_model))
                 for a, b_ in zip(r.instances, pr.instances))
             row.update({f"registration_w{args.workers}": pmed["registration"], f"total_w{args.workers}": pmed["total"],
-                        f"cpu_w{args.workers}": pmed["cpu"], "x_in_process": med["total"] / pmed["total"], "same_poses": same})
+                        f"cpu_w{args.workers}": pmed["cpu"], f"cpu_est_w{args.workers}": pmed["cpu_est"],
+                        "x_in_process": med["total"] / pmed["total"], "same_poses": same})
         rows.append(row)
     if pool is not None:
         pool.close()
     cols = ["objects", "instances", "discovery", "orientation", "registration", "total", "cpu", "baseline_total",
             "speedup_vs_baseline"]
     if par is not None:
-        cols += [f"registration_w{args.workers}", f"total_w{args.workers}", f"cpu_w{args.workers}", "x_in_process", "same_poses"]
-    print("seconds per 640x480 frame (median of repeats); cpu = CPU seconds of the frame (workers included);"
+        cols += [f"registration_w{args.workers}", f"total_w{args.workers}", f"cpu_w{args.workers}", f"cpu_est_w{args.workers}",
+                 "x_in_process", "same_poses"]
+    print("seconds per 640x480 frame (median of repeats); cpu = CPU seconds of the frame (workers included),"
+          " cpu_est = of the estimator's process alone (what the workers cannot take over);"
           " baseline = global registration per prompted object"
           + (f"; _w{args.workers}: candidate poses in {args.workers} worker processes" if par is not None else ""))
     print(table(rows, cols))

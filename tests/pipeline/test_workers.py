@@ -85,6 +85,34 @@ def test_estimator_with_workers_gives_the_in_process_bits(world, pool):
         assert a.pose.depth_fit == b.pose.depth_fit and a.pose.template_index == b.pose.template_index
 
 
+def test_estimators_sharing_a_pool_from_two_threads_each_get_their_frames_bits(world, pool):
+    """As in the service: two estimators share one pool and estimate different frames at once;
+    each frame's candidates read their own shared frame and give the in-process bits."""
+    import threading
+
+    from zeropose.pipeline import Estimator, Frame, PipelineConfig
+
+    sets, scene, truth, K = world
+    depth = scene.depth.copy()
+    depth[:, : depth.shape[1] // 2] = 0  # the left half's instances are gone from this frame
+    frames = [Frame.create(scene.rgb, scene.depth, K, 1.0), Frame.create(scene.rgb, depth, K, 1.0)]
+    serial = [Estimator(PipelineConfig()).estimate(f, sets) for f in frames]
+    got = [None, None]
+
+    def run(i):
+        got[i] = Estimator(PipelineConfig(), workers=pool).estimate(frames[i], sets)
+
+    threads = [threading.Thread(target=run, args=(i,)) for i in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert len(serial[0].instances) != len(serial[1].instances)
+    for a, b in zip(serial, got):
+        assert [(i.object_id, i.score, i.pose.cam_from_model.tobytes()) for i in a.instances] == \
+            [(i.object_id, i.score, i.pose.cam_from_model.tobytes()) for i in b.instances]
+
+
 def test_estimator_owns_a_pool_it_was_given_a_count_for():
     from zeropose.pipeline import Estimator
 
@@ -211,3 +239,14 @@ def test_a_stream_runs_one_more_task_between_its_items(pool):
     assert next(stream) == 0
     stream.close()  # the rest are dropped
     assert list(stream) == []
+
+
+def test_a_stream_finishes_in_process_when_a_worker_dies_in_its_extra_task(caplog):
+    with WorkerPool(1) as p:
+        stream = p.imap(_square, range(4), ahead=1)
+        assert next(stream) == 0
+        with caplog.at_level("WARNING", logger="zeropose.workers"):
+            assert stream.run(_die, os.getpid()) == -1  # the worker died: run here
+        assert "worker process died" in caplog.text
+        assert list(stream) == [1, 4, 9]  # the rest in this process
+        assert p.run(_square, 3) == 9  # a fresh pool for the next call

@@ -18,16 +18,16 @@ estimator's process, which then bounded the frame however many workers there wer
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
-
 import numpy as np
 
 from zeropose.geometry.checks import check_shape
+from zeropose.pipeline.config import PipelineConfig
 from zeropose.pipeline.fit import depth_fit, pose_model, silhouette_support
 from zeropose.pipeline.results import PoseEstimate
 from zeropose.pipeline.search import SearchTask, search_pose
 from zeropose.pipeline.shared_frame import FrameArrays, FrameRef, resolve
 from zeropose.pipeline.verify import MARGIN, verify_pose
+from zeropose.registration.register import RegistrationResult
 
 
 def subsample(points: np.ndarray, cap: int, seed: int) -> np.ndarray:
@@ -77,7 +77,7 @@ class CandidateTask:
     model: ObjectModel
     tol_mm: float
     viewpoints: tuple[int, ...]
-    config: Any
+    config: PipelineConfig
 
     def __post_init__(self) -> None:
         check_shape("mask_box", self.mask_box, (None, None))
@@ -115,8 +115,9 @@ class RetryTask:
     quality: float
 
 
-def verified_pose(frame: FrameArrays, mask: np.ndarray, model: ObjectModel, tol_mm: float, pts: np.ndarray, res: Any,
-                  chosen: int, viewpoints: tuple[int, ...], cfg: Any) -> tuple[PoseEstimate, float]:
+def verified_pose(frame: FrameArrays, mask: np.ndarray, model: ObjectModel, tol_mm: float, pts: np.ndarray,
+                  res: RegistrationResult, chosen: int, viewpoints: tuple[int, ...],
+                  cfg: PipelineConfig) -> tuple[PoseEstimate, float]:
     """A registration's pose (``res``, from template ``chosen``, of the points (N, 3) float32 mm
     lifted from the candidate's mask (H, W) bool), verified: (its estimate, depth fit +
     colour_weight x colour agreement - residual_weight x depth residual, the figure verification

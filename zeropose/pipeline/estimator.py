@@ -37,7 +37,7 @@ from zeropose.render.crop import mask_bounds
 from zeropose.visual.base import VisualEmbeddings
 
 _MIN_EMBED_BATCH = 8  # fewer crops than this per worker task are not worth sending
-_AHEAD_PER_WORKER = 2  # candidates in the workers per worker beyond the one awaited (see _register_all)
+_AHEAD_PER_WORKER = 2  # candidates per worker sent beyond the one awaited (1-2 measured best: benchmarks/README.md)
 _WIDTH_MARGIN_PX = 2.0  # the width gate's allowance for mask quantisation, in pixels at the proposal's depth
 
 
