@@ -412,3 +412,36 @@ def test_a_pose_that_explains_the_depth_poorly_is_searched_again_wider(world, mo
     for options in ({"retry_min_fit": off.depth_fit + 1e-3, "retry_outline": 0.0},
                     {"retry_outline": min(off.silhouette_fit, off.mask_coverage) + 1e-3}):
         assert np.array_equal(pose(**options).cam_from_model, off.cam_from_model)
+
+
+def test_the_wider_search_runs_in_the_workers_with_the_in_process_bits(world, monkeypatch):
+    """The same worst-first ranking with two proposals, so the candidates go to worker processes:
+    the first search ends on a wrong view and its retry (a second task, sent while the stream
+    keeps its window full) finds the true pose, as in-process, to the bit."""
+    import zeropose.pipeline.estimator as estimator_module
+    from zeropose.pipeline.workers import WorkerPool
+
+    sets, scene, truth, K = world
+    oid, T = truth[0]
+    true_top_k = estimator_module.top_k
+
+    def worst_first(scores, k):
+        order = true_top_k(scores, k)
+        return np.concatenate([order[-10:], order[:-10]])
+
+    monkeypatch.setattr(estimator_module, "top_k", worst_first)
+    frame = Frame.create(scene.rgb, scene.depth, K, 1.0)
+    cfg = PipelineConfig(max_candidates=10, min_quality=0.0, retry_outline=0.0)
+    masks = [scene.instance == 1, scene.instance == 2]
+
+    def found(workers):
+        return Estimator(cfg, proposals=_Proposals(masks), workers=workers).estimate(frame, sets).instances
+
+    here = found(None)
+    with WorkerPool(2) as pool:
+        there = found(pool)
+    assert [(i.object_id, i.score, i.pose.cam_from_model.tobytes()) for i in here] == \
+        [(i.object_id, i.score, i.pose.cam_from_model.tobytes()) for i in there]
+    pose = next(i for i in there if i.object_id == oid and np.array_equal(i.mask, masks[0])).pose
+    assert pose.depth_fit >= PipelineConfig().retry_fit  # the retry's pose, not the wrong view
+    assert np.linalg.norm(pose.t - T[:3, 3]) < 5.0 and rotation_angle_deg(pose.R, T[:3, :3]) < 5.0
