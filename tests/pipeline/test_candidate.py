@@ -5,11 +5,11 @@ import pytest
 
 from zeropose.geometry import backproject
 from zeropose.pipeline import PipelineConfig
-from zeropose.pipeline.candidate import (CandidateTask, ObjectModel, RetryTask, register_candidate, retry_candidate,
-                                         subsample)
+from zeropose.pipeline.candidate import CandidateTask, ObjectModel, RetryTask, register_candidate, retry_candidate
 from zeropose.pipeline.search import SearchTask
 from zeropose.pipeline.shared_frame import FrameArrays, SharedFrame
 from zeropose.pipeline.workers import WorkerPool
+from zeropose.registration.pointcloud import subsample_rows
 
 
 def _task(world, frame, templates=tuple(range(10)), every_batch=False, cfg=None):
@@ -17,7 +17,7 @@ def _task(world, frame, templates=tuple(range(10)), every_batch=False, cfg=None)
     cfg = cfg or PipelineConfig()
     ts = next(s for s in sets if s.object_id == truth[0][0])
     mask = scene.instance == 1
-    pts = subsample(backproject(scene.depth.astype(np.float32), K, mask), cfg.max_scene_points, 0)
+    pts = subsample_rows(backproject(scene.depth.astype(np.float32), K, mask), cfg.max_scene_points, 0)
     rotations = np.stack([ts.cam_from_model[k][:3, :3] for k in templates]).astype(np.float64)
     search = SearchTask(pts, float(ts.radius), tuple(templates), tuple(ts.geometric[k] for k in templates), rotations,
                         -np.inf if every_batch else 0.0, cfg.top_k, cfg.registration, every_batch=every_batch)
@@ -27,8 +27,8 @@ def _task(world, frame, templates=tuple(range(10)), every_batch=False, cfg=None)
 
     model = ObjectModel(ts.model_points, ts.model_colors if ts.has_colors else None, model_normals(ts.model_points),
                         ts.info.center)
-    tol = max(cfg.depth_fit_tol_mm, cfg.depth_fit_tol_frac * ts.diameter)
-    return CandidateTask(search, frame, (int(xs.min()), int(ys.min())), box, model, tol, tuple(templates[: cfg.top_k]), cfg)
+    return CandidateTask(search, frame, (int(xs.min()), int(ys.min())), box, model, cfg.depth_tolerance_mm(ts.diameter),
+                         tuple(templates[: cfg.top_k]), cfg)
 
 
 def _frame(world) -> FrameArrays:

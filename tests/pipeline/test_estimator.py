@@ -374,6 +374,20 @@ def test_an_instance_that_explains_part_of_its_mask_releases_what_it_suppressed(
     assert np.linalg.norm(pose.t - T_a[:3, 3]) < 5.0 and rotation_angle_deg(pose.R, T_a[:3, :3]) < 5.0
 
 
+def _rank_worst_ten_first(monkeypatch) -> None:
+    """Turn the estimator's patch-score ranking around: the ten templates it scores worst (views
+    from the far side) come first, so the first search ends on a wrong view."""
+    import zeropose.pipeline.estimator as estimator_module
+
+    true_top_k = estimator_module.top_k
+
+    def worst_first(scores, k):
+        order = true_top_k(scores, k)
+        return np.concatenate([order[-10:], order[:-10]])
+
+    monkeypatch.setattr(estimator_module, "top_k", worst_first)
+
+
 def test_a_pose_that_explains_the_depth_poorly_is_searched_again_wider(world, monkeypatch):
     """The patch-score ranking is turned around: the templates the estimator searches first are
     the ten it scores worst (views from the far side). The first search ends on a pose whose
@@ -382,17 +396,9 @@ def test_a_pose_that_explains_the_depth_poorly_is_searched_again_wider(world, mo
     at its true pose. Off, with the poor pose's fit under ``retry_min_fit`` (no object there to
     find a better view of), or with its outline not matching the mask (``retry_outline``), the
     poor pose stays."""
-    import zeropose.pipeline.estimator as estimator_module
-
     sets, scene, truth, K = world
     oid, T = truth[0]
-    true_top_k = estimator_module.top_k
-
-    def worst_first(scores, k):
-        order = true_top_k(scores, k)
-        return np.concatenate([order[-10:], order[:-10]])
-
-    monkeypatch.setattr(estimator_module, "top_k", worst_first)
+    _rank_worst_ten_first(monkeypatch)
     frame = Frame.create(scene.rgb, scene.depth, K, 1.0)
 
     def pose(**options):
@@ -418,18 +424,11 @@ def test_the_wider_search_runs_in_the_workers_with_the_in_process_bits(world, mo
     """The same worst-first ranking with two proposals, so the candidates go to worker processes:
     the first search ends on a wrong view and its retry (a second task, sent while the stream
     keeps its window full) finds the true pose, as in-process, to the bit."""
-    import zeropose.pipeline.estimator as estimator_module
     from zeropose.pipeline.workers import WorkerPool
 
     sets, scene, truth, K = world
     oid, T = truth[0]
-    true_top_k = estimator_module.top_k
-
-    def worst_first(scores, k):
-        order = true_top_k(scores, k)
-        return np.concatenate([order[-10:], order[:-10]])
-
-    monkeypatch.setattr(estimator_module, "top_k", worst_first)
+    _rank_worst_ten_first(monkeypatch)
     frame = Frame.create(scene.rgb, scene.depth, K, 1.0)
     cfg = PipelineConfig(max_candidates=10, min_quality=0.0, retry_outline=0.0)
     masks = [scene.instance == 1, scene.instance == 2]

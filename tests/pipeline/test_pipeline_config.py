@@ -34,3 +34,10 @@ def test_overrides_copy_and_unknown_names_are_refused():
     assert fast.id_alternatives == 0 and base.id_alternatives == 1 and fast.gate_width is True
     with pytest.raises(ValueError, match=r"unknown pipeline option\(s\) \['id_alternative'\]"):
         base.with_overrides(id_alternative=0)
+
+
+def test_the_depth_tolerance_is_the_fixed_one_or_the_diameter_fraction_when_larger():
+    cfg = PipelineConfig()
+    assert cfg.depth_tolerance_mm(100.0) == cfg.depth_fit_tol_mm == 10.0  # 5% of 100 mm is 5 mm
+    assert cfg.depth_tolerance_mm(400.0) == 20.0
+    assert PipelineConfig(depth_fit_tol_frac=0.0).depth_tolerance_mm(400.0) == 10.0

@@ -14,6 +14,7 @@ from zeropose.bop import dataset as ds
 from zeropose.bop.eval_types import EvalConfig
 from zeropose.bop.scores import BopEvalConfig
 from zeropose.bop.symmetries import symmetry_transforms
+from zeropose.registration.pointcloud import subsample_rows
 
 
 def _resolve_targets(dataset_dir: Path, cfg: EvalConfig):
@@ -41,13 +42,6 @@ def _gt_masks_available(split_dir: Path, gts: dict) -> bool:
             if not ds.mask_visib_path(split_dir, s, i, g).is_file():
                 return False
     return True
-
-
-def _subsample_rows(points: np.ndarray, cap: int, seed: int) -> np.ndarray:
-    if len(points) <= cap:
-        return points
-    idx = np.random.default_rng(seed).choice(len(points), cap, replace=False)
-    return points[np.sort(idx)]
 
 
 def load_frame(split_dir: Path, key, cams: dict, objs):
@@ -100,7 +94,7 @@ def load_context(dataset_dir: str | Path, cfg: EvalConfig) -> EvalContext:
     eval_cfg = BopEvalConfig()
     info = {}
     for o in obj_ids:
-        verts = _subsample_rows(np.asarray(models[o].mesh.vertices, dtype=np.float64), cfg.max_model_points, cfg.seed)
+        verts = subsample_rows(np.asarray(models[o].mesh.vertices, dtype=np.float64), cfg.max_model_points, cfg.seed)
         info[o] = {"points": verts, "diameter": float(models_info[o]["diameter"]), "entry": models_info[o]}
     syms = {o: np.stack(symmetry_transforms(models_info[o], eval_cfg.max_sym_disc_step)) for o in obj_ids}
     cams = {s: ds.load_scene_camera(ds.scene_camera_path(split_dir, s)) for s in sorted({k[0] for k in by_image})}

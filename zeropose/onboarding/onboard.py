@@ -14,6 +14,7 @@ from zeropose.geometry.transforms import apply_transform, invert_transform
 from zeropose.onboarding.config import OnboardingConfig
 from zeropose.onboarding.template_set import TemplateSet
 from zeropose.registration.embedding import compute_geometric_embedding
+from zeropose.registration.pointcloud import subsample_rows
 from zeropose.render.crop import crop_square
 from zeropose.render.viewpoints import template_poses
 
@@ -65,13 +66,6 @@ def _sample_surface(mesh, n: int, seed: int, with_color: bool) -> tuple[np.ndarr
             pass
     pts, _ = trimesh.sample.sample_surface(mesh, n, seed=seed)
     return np.asarray(pts, dtype=np.float32), none
-
-
-def _subsample(points: np.ndarray, cap: int, seed: int) -> np.ndarray:
-    if len(points) <= cap:
-        return points
-    idx = np.random.default_rng(seed).choice(len(points), cap, replace=False)
-    return points[np.sort(idx)]
 
 
 def onboard_timed(
@@ -148,7 +142,7 @@ def onboard_timed(
         if i % 6 == 0:
             check_cancel()
         pts_cam = backproject(out.depth, K, out.mask)
-        pts_cam = _subsample(pts_cam, config.max_template_points, config.seed + i)
+        pts_cam = subsample_rows(pts_cam, config.max_template_points, config.seed + i)
         model_from_cam = invert_transform(cam_from_model)
         pts_model = apply_transform(model_from_cam, pts_cam)
         geometric.append(

@@ -27,15 +27,8 @@ from zeropose.pipeline.results import PoseEstimate
 from zeropose.pipeline.search import SearchTask, search_pose
 from zeropose.pipeline.shared_frame import FrameArrays, FrameRef, resolve
 from zeropose.pipeline.verify import MARGIN, verify_pose
+from zeropose.registration.pointcloud import subsample_rows
 from zeropose.registration.register import RegistrationResult
-
-
-def subsample(points: np.ndarray, cap: int, seed: int) -> np.ndarray:
-    """At most ``cap`` of points (N, 3), a seeded subsample in input order when there are more."""
-    if len(points) <= cap:
-        return points
-    idx = np.random.default_rng(seed).choice(len(points), cap, replace=False)
-    return points[np.sort(idx)]
 
 
 @dataclass(frozen=True, eq=False)
@@ -126,7 +119,7 @@ def verified_pose(frame: FrameArrays, mask: np.ndarray, model: ObjectModel, tol_
     size = (frame.depth_mm.shape[1], frame.depth_mm.shape[0])
     if cfg.verify_flips:
         inliers = pts[res.inlier_mask] if len(res.inlier_mask) == len(pts) else pts
-        hyp = verify_pose(T, subsample(inliers, cfg.verify_points, cfg.seed), model.points, model.colors, model.center,
+        hyp = verify_pose(T, subsample_rows(inliers, cfg.verify_points, cfg.seed), model.points, model.colors, model.center,
                           frame.rgb, frame.depth_mm, frame.K, tol_mm, cfg.colour_weight,
                           residual_weight=cfg.residual_weight, icp=cfg.verify_icp,
                           model_normals=None if cfg.verify_icp == "point_to_point" else model.normals)

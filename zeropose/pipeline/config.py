@@ -225,6 +225,11 @@ class PipelineConfig:
         if not self.id_margin >= 0:
             raise ValueError(f"id_margin must be >= 0, got {self.id_margin}")
 
+    def depth_tolerance_mm(self, diameter_mm: float) -> float:
+        """The depth-fit tolerance (mm) of an object ``diameter_mm`` across: ``depth_fit_tol_mm``,
+        or ``depth_fit_tol_frac`` of the diameter when that is larger."""
+        return max(self.depth_fit_tol_mm, self.depth_fit_tol_frac * diameter_mm)
+
     def with_overrides(self, **overrides) -> "PipelineConfig":
         """A copy with some fields replaced; unknown names raise ``ValueError``."""
         known = set(self.__dataclass_fields__)

@@ -20,7 +20,7 @@ from zeropose.geometry.camera import backproject
 from zeropose.orientation.patch_matching import PatchIndex, indexed_patch_scores, top_k
 from zeropose.orientation.scoring import revise_score, visibility_estimate
 from zeropose.pipeline.candidate import (CandidateTask, ObjectModel, RetryTask, register_candidate, retry_candidate,
-                                         subsample, verified_pose)
+                                         verified_pose)
 from zeropose.pipeline.config import PipelineConfig
 from zeropose.pipeline.embed_task import EmbedTask, concat_embeddings, embed_masks, run_embed_task
 from zeropose.pipeline.fit import model_silhouette, pose_model
@@ -32,6 +32,7 @@ from zeropose.pipeline.verify import model_normals
 from zeropose.pipeline.workers import WorkerPool
 from zeropose.registration.embedding import compute_geometric_embedding
 from zeropose.registration.errors import RegistrationError
+from zeropose.registration.pointcloud import subsample_rows
 from zeropose.registration.register import register
 from zeropose.render.crop import mask_bounds
 from zeropose.visual.base import VisualEmbeddings
@@ -518,8 +519,8 @@ class Estimator:
         budget = max(cfg.top_k, min(cfg.max_candidates, len(k_idx)))
         x0, y0, x1, y1 = mask_bounds(c.mask)
         return CandidateTask(_templates_task(pts, ts, k_idx[:budget], cfg), frame_data, (x0, y0),
-                             np.ascontiguousarray(c.mask[y0:y1, x0:x1]), self._object_model(ts, cfg), _tolerance(ts, cfg),
-                             tuple(int(k) for k in k_idx[: cfg.top_k]), cfg)
+                             np.ascontiguousarray(c.mask[y0:y1, x0:x1]), self._object_model(ts, cfg),
+                             cfg.depth_tolerance_mm(ts.diameter), tuple(int(k) for k in k_idx[: cfg.top_k]), cfg)
 
     def _register(self, frame: Frame, c: _Candidate, ts: Any, k_idx: np.ndarray, cfg: PipelineConfig,
                   task: CandidateTask | None = None, outcome: Any = None,
@@ -533,8 +534,8 @@ class Estimator:
                 res = register(pts, [self._full_model_embedding(ts, cfg)], ts.radius, cfg.registration)
             except RegistrationError:
                 return None
-            return verified_pose(FrameArrays.of(frame), c.mask, self._object_model(ts, cfg), _tolerance(ts, cfg), pts, res,
-                                 int(k_idx[0]), tuple(int(k) for k in k_idx[: cfg.top_k]), cfg)[0]
+            return verified_pose(FrameArrays.of(frame), c.mask, self._object_model(ts, cfg), cfg.depth_tolerance_mm(ts.diameter),
+                                 pts, res, int(k_idx[0]), tuple(int(k) for k in k_idx[: cfg.top_k]), cfg)[0]
         task = task if task is not None else self._candidate_task(FrameArrays.of(frame), frame, c, ts, k_idx, cfg)
         outcome = outcome if outcome is not None else register_candidate(task)
         if outcome.pose is None or not outcome.wrong_view:
@@ -547,11 +548,6 @@ class Estimator:
         search = replace(_templates_task(task.search.scene_points, ts, rest, cfg), good_chamfer_mm=-np.inf, every_batch=True)
         retry = RetryTask(replace(task, search=search), outcome.pose, outcome.quality)
         return run(retry_candidate, retry) if run is not None else retry_candidate(retry)
-
-
-def _tolerance(ts: Any, cfg: PipelineConfig) -> float:
-    """The object's depth-fit tolerance, mm."""
-    return max(cfg.depth_fit_tol_mm, cfg.depth_fit_tol_frac * ts.diameter)
 
 
 def _templates_task(pts: np.ndarray, ts: Any, ks: np.ndarray, cfg: PipelineConfig) -> SearchTask:
@@ -567,7 +563,7 @@ def _templates_task(pts: np.ndarray, ts: Any, ks: np.ndarray, cfg: PipelineConfi
 def _lifted(frame: Frame, mask: np.ndarray, cap: int, seed: int) -> np.ndarray:
     """A mask's (H, W) bool observed points in the camera frame, (N <= cap, 3) float32 mm (a
     seeded subsample when there are more)."""
-    return subsample(backproject(frame.depth_mm, frame.K, mask), cap, seed)
+    return subsample_rows(backproject(frame.depth_mm, frame.K, mask), cap, seed)
 
 
 def _mask_depth(mask: np.ndarray, depth_mm: np.ndarray) -> tuple[float, float]:

@@ -41,6 +41,14 @@ def subsample_indices(n: int, max_points: int, seed: int) -> np.ndarray:
     return np.sort(rng.choice(n, size=max_points, replace=False))
 
 
+def subsample_rows(points: np.ndarray, max_points: int, seed: int) -> np.ndarray:
+    """At most ``max_points`` rows of ``points`` (N, ...), the :func:`subsample_indices` ones in
+    input order when there are more (``points`` itself, not a copy, when there are not)."""
+    if len(points) <= max_points:
+        return points
+    return points[subsample_indices(len(points), max_points, seed)]
+
+
 def estimate_normals(points: np.ndarray, radius: float, max_nn: int) -> np.ndarray:
     """Unit normals (N, 3) float64 by PCA of up to ``max_nn`` neighbours within ``radius``.
 
