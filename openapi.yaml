@@ -626,10 +626,12 @@ paths:
         required: false
         schema:
           type: boolean
-          description: Add a base64 PNG overlay of the result.
+          description: 'Add a base64 PNG overlay of the result: each instance''s mask, its model points and axes at the pose,
+            and a label with the object''s name (its id when it has none), score and depth fit.'
           default: false
           title: Overlay
-        description: Add a base64 PNG overlay of the result.
+        description: 'Add a base64 PNG overlay of the result: each instance''s mask, its model points and axes at the pose,
+          and a label with the object''s name (its id when it has none), score and depth fit.'
       requestBody:
         required: true
         content:

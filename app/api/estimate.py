@@ -36,7 +36,9 @@ async def estimate(
     rgb: Annotated[UploadFile, File(description="Colour image, PNG or JPEG.")],
     depth: Annotated[UploadFile, File(description="Depth: 16-bit PNG, or .npy (H, W) numbers; times depth_scale = mm.")],
     params: Annotated[UploadFile | str, Form(description=PARAMS_DOC)],
-    overlay: Annotated[bool, Query(description="Add a base64 PNG overlay of the result.")] = False,
+    overlay: Annotated[bool, Query(description=(
+        "Add a base64 PNG overlay of the result: each instance's mask, its model points and axes at the pose, "
+        "and a label with the object's name (its id when it has none), score and depth fit."))] = False,
 ) -> EstimateResponse:
     limit = services.settings.max_upload_bytes + 1
     params_text = params if isinstance(params, str) else await params.read(limit)

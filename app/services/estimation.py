@@ -71,7 +71,10 @@ class EstimationService:
                                objects=not_ready)
         return [found[i] for i in ids]
 
-    def _prepare(self, rgb_data: bytes, depth_data: bytes, params: EstimateParams) -> tuple[Any, list[Any], dict]:
+    def _prepare(self, rgb_data: bytes, depth_data: bytes, params: EstimateParams
+                 ) -> tuple[Any, list[Any], dict[str, str], dict]:
+        """The frame, the objects' template sets, their names (id -> name, for the overlay's labels)
+        and the decode / template-load timings."""
         from zeropose.pipeline import Frame, FrameError
 
         t0 = time.perf_counter()
@@ -87,7 +90,8 @@ class EstimationService:
         frame = dataclasses.replace(frame, object_ids=tuple(o.id for o in objs))
         tl = time.perf_counter()
         sets = [self.c.objects.template_set(o) for o in objs]
-        return frame, sets, {"decode_s": t_decode, "templates_s": time.perf_counter() - tl}
+        names = {o.id: o.name for o in objs if o.name}
+        return frame, sets, names, {"decode_s": t_decode, "templates_s": time.perf_counter() - tl}
 
     async def estimate(self, rgb_data: bytes, depth_data: bytes, params_text: str | bytes | None, overlay: bool
                        ) -> EstimateResponse:
@@ -95,7 +99,7 @@ class EstimationService:
 
         t_req = time.perf_counter()
         params = parse_params(params_text)
-        frame, sets, timings = await run_in_threadpool(self._prepare, rgb_data, depth_data, params)
+        frame, sets, names, timings = await run_in_threadpool(self._prepare, rgb_data, depth_data, params)
         overrides = params.options.overrides()
         try:
             PipelineConfig().with_overrides(**overrides)
@@ -107,7 +111,7 @@ class EstimationService:
         def work(est: Any) -> tuple[Any, bytes | None]:
             est.check_templates(sets)
             result = est.estimate(frame, sets, overrides or None)
-            png = encode_png(draw_overlay(frame, result, sets)) if overlay else None
+            png = encode_png(draw_overlay(frame, result, sets, names=names)) if overlay else None
             return result, png
 
         try:

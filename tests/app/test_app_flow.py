@@ -76,10 +76,22 @@ def test_template_png(ready_app):
 def test_estimate_real_frame_with_overlay(ready_app):
     from zeropose.bop.rle import rle_to_mask
 
+    import zeropose.pipeline as pipeline
+
     client, keys, created = ready_app
     rgb, depth, K = ycbv_frame(1)
     params = {"K": K, "depth_scale": 0.1, "options": {"max_instances": 5, "top_k": 3}}
-    r = estimate(client, keys["estimate"], rgb, depth, params, overlay=True)
+    labelled = []
+    draw = pipeline.draw_overlay
+
+    def spy(*args, **kwargs):
+        labelled.append(kwargs.get("names"))
+        return draw(*args, **kwargs)
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(pipeline, "draw_overlay", spy)
+        r = estimate(client, keys["estimate"], rgb, depth, params, overlay=True)
+    assert labelled == [{created["object"]["id"]: "cracker"}]  # the overlay labels say "cracker", not obj_...
     assert r.status_code == 200, r.text
     body = r.json()
     assert body["object_ids"] == [created["object"]["id"]]  # default: all ready objects

@@ -73,6 +73,11 @@ def test_result_types_and_overlay(world, estimator):
     assert rle["size"] == [480, 640] and isinstance(rle["counts"], str)
     overlay = draw_overlay(frame, result, sets)
     assert overlay.shape == (480, 640, 3) and (overlay != frame.rgb).any()
+    # a name replaces the id in the labels and changes nothing else: the pixels that differ lie in
+    # the label rows (a band above or at the top of each instance's box)
+    named = draw_overlay(frame, result, sets, names={"B": "bracket"})
+    ys = np.nonzero((named != overlay).any(axis=2))[0]
+    assert len(ys) and all(any(i.bbox[1] - 20 <= y <= i.bbox[1] + 20 for i in result.instances) for y in ys)
     with pytest.raises(AttributeError):
         inst.score = 0.0  # frozen
 
