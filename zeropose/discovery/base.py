@@ -45,6 +45,22 @@ class ProposalBackend(Protocol):
         ...
 
 
+def check_propose_inputs(rgb: np.ndarray, depth_mm: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, int, int]:
+    """Check a backend's ``propose`` arguments: rgb (H, W, 3) uint8, depth_mm (H, W), K (3, 3).
+
+    Returns (rgb as an array, H, W); raises ``ValueError`` naming the argument and the shape got.
+    """
+    rgb = np.asarray(rgb)
+    if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+        raise ValueError(f"rgb must be (H, W, 3) uint8, got {rgb.shape} {rgb.dtype}")
+    H, W = rgb.shape[:2]
+    if np.shape(depth_mm) != (H, W):
+        raise ValueError(f"depth_mm must be {(H, W)}, got {np.shape(depth_mm)}")
+    if np.shape(K) != (3, 3):
+        raise ValueError(f"K must be (3, 3), got {np.shape(K)}")
+    return rgb, H, W
+
+
 PROPOSAL_BACKENDS: Registry[ProposalBackend] = Registry("proposal")
 
 

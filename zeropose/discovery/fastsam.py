@@ -35,7 +35,7 @@ from zeropose.backends_report import (
     sha256_file,
     torch_device,
 )
-from zeropose.discovery.base import Proposal
+from zeropose.discovery.base import Proposal, check_propose_inputs
 from zeropose.errors import BackendLoadError
 
 MODES = ("everything", "grid")
@@ -157,14 +157,7 @@ class FastSAMBackend:
 
         Each proposal's mask is (H, W) bool with at least ``min_area`` pixels; sorted by score.
         """
-        rgb = np.asarray(rgb)
-        if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
-            raise ValueError(f"rgb must be (H, W, 3) uint8, got {rgb.shape} {rgb.dtype}")
-        H, W = rgb.shape[:2]
-        if np.shape(depth_mm) != (H, W):
-            raise ValueError(f"depth_mm must be {(H, W)}, got {np.shape(depth_mm)}")
-        if np.shape(K) != (3, 3):
-            raise ValueError(f"K must be (3, 3), got {np.shape(K)}")
+        rgb, H, W = check_propose_inputs(rgb, depth_mm, K)
         bgr = np.ascontiguousarray(rgb[:, :, ::-1])  # ultralytics reads numpy images as BGR
         prompts = {}
         if self.mode == "grid":

@@ -26,7 +26,7 @@ from zeropose.backends_report import (
     sha256_file,
     torch_device,
 )
-from zeropose.discovery.base import Proposal
+from zeropose.discovery.base import Proposal, check_propose_inputs
 from zeropose.errors import BackendLoadError
 
 #: model type -> image-encoder embedding dim / depth of the official checkpoints.
@@ -166,14 +166,7 @@ class SAMBackend:
         Masks are (H, W) bool with at least ``min_area`` pixels; score = SAM's predicted IoU;
         sorted by descending score.
         """
-        rgb = np.asarray(rgb)
-        if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
-            raise ValueError(f"rgb must be (H, W, 3) uint8, got {rgb.shape} {rgb.dtype}")
-        H, W = rgb.shape[:2]
-        if np.shape(depth_mm) != (H, W):
-            raise ValueError(f"depth_mm must be {(H, W)}, got {np.shape(depth_mm)}")
-        if np.shape(K) != (3, 3):
-            raise ValueError(f"K must be (3, 3), got {np.shape(K)}")
+        rgb, _, _ = check_propose_inputs(rgb, depth_mm, K)
         with self._lock, self._torch.inference_mode():
             records = self._generator.generate(np.ascontiguousarray(rgb))
         records = sorted(records, key=lambda r: -float(r["predicted_iou"]))
