@@ -7,6 +7,7 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from zeropose.geometry.checks import check_shape
 from zeropose.registry import Registry
 
 
@@ -50,14 +51,12 @@ def check_propose_inputs(rgb: np.ndarray, depth_mm: np.ndarray, K: np.ndarray) -
 
     Returns (rgb as an array, H, W); raises ``ValueError`` naming the argument and the shape got.
     """
-    rgb = np.asarray(rgb)
-    if rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
-        raise ValueError(f"rgb must be (H, W, 3) uint8, got {rgb.shape} {rgb.dtype}")
+    rgb = check_shape("rgb", rgb, (None, None, 3))
+    if rgb.dtype != np.uint8:
+        raise ValueError(f"rgb must be uint8, got {rgb.dtype}")
     H, W = rgb.shape[:2]
-    if np.shape(depth_mm) != (H, W):
-        raise ValueError(f"depth_mm must be {(H, W)}, got {np.shape(depth_mm)}")
-    if np.shape(K) != (3, 3):
-        raise ValueError(f"K must be (3, 3), got {np.shape(K)}")
+    check_shape("depth_mm", depth_mm, (H, W))
+    check_shape("K", K, (3, 3))
     return rgb, H, W
 
 
